@@ -1,0 +1,76 @@
+"""Taichi initialisation: done once per process by isoflow, on the arch the user chose.
+
+``cpu`` is the default (and what the tests use); ``gpu`` picks the best GPU
+backend Taichi finds, ``cuda``, ``vulkan``, ``metal`` and ``opengl`` name one.
+The environment variable ``ISOFLOW_ARCH`` sets the default.
+"""
+from __future__ import annotations
+
+import os
+
+import taichi as ti
+
+from .errors import IsoflowError
+
+ARCHS = ("cpu", "gpu", "cuda", "vulkan", "metal", "opengl")
+
+_state: dict = {"arch": None}
+
+
+def _ti_arch(name: str):
+    return {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda, "vulkan": ti.vulkan,
+            "metal": ti.metal, "opengl": ti.opengl}[name]
+
+
+def init(arch: str | None = None, *, seed: int = 0, debug: bool = False) -> str:
+    """Initialise Taichi once. A second call with the same arch is a no-op.
+
+    Returns the arch name in use. Asking for a different arch after
+    initialisation raises :class:`IsoflowError` (Taichi cannot switch safely
+    while fields and ndarrays are alive).
+    """
+    arch = arch or os.environ.get("ISOFLOW_ARCH", "cpu")
+    if arch not in ARCHS:
+        raise IsoflowError(f"arch = {arch!r} is not known; expected one of {', '.join(ARCHS)}")
+    if _state["arch"] is not None:
+        if arch != _state["arch"]:
+            raise IsoflowError(f"Taichi is already running on arch={_state['arch']!r}; "
+                               f"cannot switch to {arch!r} in the same process")
+        return arch
+    ti.init(arch=_ti_arch(arch), default_fp=ti.f32, default_ip=ti.i32, random_seed=seed,
+            offline_cache=True, debug=debug, log_level=ti.WARN)
+    got = ti.lang.impl.current_cfg().arch
+    if arch not in ("cpu", "gpu") and got == ti.cpu:
+        raise IsoflowError(f"arch = {arch!r} was asked for but Taichi fell back to the CPU; "
+                           f"this machine has no working {arch} backend (use --arch cpu)")
+    _state["arch"] = arch
+    _state["ti_arch"] = got
+    return arch
+
+
+def ensure() -> None:
+    """Initialise with the default arch if nothing did yet."""
+    if _state["arch"] is None:
+        init()
+
+
+def on_cpu() -> bool:
+    ensure()
+    return _state["ti_arch"] in (ti.x64, ti.arm64)
+
+
+def arch_name() -> str:
+    ensure()
+    return str(_state["ti_arch"]).split(".")[-1]
+
+
+#: below these agent counts a pass runs on one thread: waking the CPU thread pool
+#: costs ~70 us per parallel loop on a 2-core VM, more than light passes take
+SERIAL_BELOW = {"light": 50_000, "heavy": 1_500}
+
+
+def serial(n: int, heavy: bool = False) -> bool:
+    """Should a loop over ``n`` agents run serially (CPU only)?"""
+    if not on_cpu():
+        return False
+    return n < SERIAL_BELOW["heavy" if heavy else "light"]

@@ -1,0 +1,463 @@
+"""SPH fluid: Müller, Charypar & Gross 2003, as derived in seed sections 2-3.
+
+Two data-parallel passes over the swarm, each visiting the neighbours within
+the smoothing length ``h`` through the grid space:
+
+1. **density and pressure**
+   ``rho_i = sum_j m_j W_poly6(x_i - x_j)`` (eq. 6 with eq. 13), optionally
+   Shepard-normalised by ``sum_j (m_j / rho_j) W_ij`` (section 2.1), then an
+   equation of state: ``p = k (rho - rho0)`` (eq. 9, ``eos = "linear"``) or
+   Tait ``p = B ((rho / rho0)^gamma - 1)`` (eq. 10, ``eos = "tait"``, gamma = 7).
+
+2. **forces**, as accelerations
+   pressure, the symmetrised eq. 8 with the spiky gradient (eq. 14)::
+
+       a_i^p = - sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky(x_i - x_j)
+
+   This sum approximates ``grad p / rho``, so it *is* the acceleration: the
+   seed labels it ``-grad p`` and then divides by rho again (eq. 12); we apply
+   eq. 12 (``a = f / rho``) to the viscosity force density only. Viscosity,
+   eq. 11 with the viscosity kernel's Laplacian (eq. 15)::
+
+       a_i^v = (mu / rho_i) sum_j m_j (v_j - v_i) / rho_j  lap W_visc(x_i - x_j)
+
+   Both terms are antisymmetric in (i, j) after multiplying by m_i, so the
+   internal forces conserve linear momentum exactly (up to float rounding).
+
+Boundaries (:mod:`isoflow.behaviors.boundary`) plug into the same two passes:
+boundary particles of type I and mirror particles of type II are extra
+neighbour sets of the same space; wall weight functions add tabulated terms
+looked up by the distance to the wall. Gravity is its own behavior
+(:class:`isoflow.behaviors.forces.Gravity`).
+"""
+import math
+
+import taichi as ti
+
+from .. import backend
+from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
+from ..params import Param
+from ..space import GridND, cell_coord, load_grid, reach, row_range
+from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
+from ..uniforms import Uniforms
+from .base import Behavior
+
+vec3 = ti.math.vec3
+ivec3 = ti.math.ivec3
+
+# -- the fluid's uniform block (see isoflow.uniforms) ------------------------------
+#: kernel constants of eqs. 13-15 at offset 0 (h, h2, poly6, spiky, visc, visc_lap)
+U_RHO0, U_STIFF, U_GAMMA, U_EOS, U_CLAMP, U_MU = 6, 7, 8, 9, 10, 11
+#: type-I boundary particles: eq. 7's D and r0, repulsion on, pressure mirrored, friction
+U_BD, U_BR0, U_BLJ, U_BMIRROR, U_BFRICTION = 16, 17, 18, 19, 20
+#: wall weights: table range and step, eq. 18 distance and switch, pressure term, friction
+U_WDMAX, U_WINVDD, U_WNZ, U_WPUSHD, U_WPUSH, U_WPGRAD, U_WFRICTION = 24, 25, 26, 27, 28, 29, 30
+#: signed distance grid: origin (3), cell, 1/cell, dims (3)
+U_SDF = 32
+U_SIZE = 48
+
+FluidParams = ti.types.struct(rho0=ti.f32, stiffness=ti.f32, gamma=ti.f32, eos=ti.i32, clamp=ti.i32,
+                              mu=ti.f32)
+BoundaryParams = ti.types.struct(D=ti.f32, r0=ti.f32, lj=ti.i32, mirror_pressure=ti.i32, friction=ti.f32,
+                                 rho0=ti.f32)
+#: a signed distance grid: phi > 0 in the fluid's free space, < 0 in solids
+SDFInfo = ti.types.struct(origin=vec3, cell=ti.f32, inv_cell=ti.f32, dims=ivec3)
+#: wall weight tables Z(d) for d in [0, dmax], as volume sums of a wall lattice (rows):
+#: ZR = sum V_w W_poly6, ZG = |sum V_w grad W_spiky . n|, ZV = sum V_w lap W_visc
+WallParams = ti.types.struct(dmax=ti.f32, inv_dd=ti.f32, nz=ti.i32, push_d=ti.f32, push=ti.i32,
+                             pgrad=ti.i32, friction=ti.f32)
+SDF3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
+ZTAB = ti.types.ndarray(dtype=ti.f32, ndim=2)
+UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
+ZR, ZG, ZV = 0, 1, 2
+
+
+@ti.func
+def fluid_params(u: ti.template()) -> FluidParams:
+    return FluidParams(rho0=u[U_RHO0], stiffness=u[U_STIFF], gamma=u[U_GAMMA],
+                       eos=ti.cast(u[U_EOS], ti.i32), clamp=ti.cast(u[U_CLAMP], ti.i32), mu=u[U_MU])
+
+
+@ti.func
+def boundary_params(u: ti.template()) -> BoundaryParams:
+    return BoundaryParams(D=u[U_BD], r0=u[U_BR0], lj=ti.cast(u[U_BLJ], ti.i32),
+                          mirror_pressure=ti.cast(u[U_BMIRROR], ti.i32), friction=u[U_BFRICTION],
+                          rho0=u[U_RHO0])
+
+
+@ti.func
+def wall_params(u: ti.template()) -> WallParams:
+    return WallParams(dmax=u[U_WDMAX], inv_dd=u[U_WINVDD], nz=ti.cast(u[U_WNZ], ti.i32), push_d=u[U_WPUSHD],
+                      push=ti.cast(u[U_WPUSH], ti.i32), pgrad=ti.cast(u[U_WPGRAD], ti.i32),
+                      friction=u[U_WFRICTION])
+
+
+@ti.func
+def sdf_info(u: ti.template(), at: ti.template()) -> SDFInfo:
+    return SDFInfo(origin=vec3(u[at], u[at + 1], u[at + 2]), cell=u[at + 3], inv_cell=u[at + 4],
+                   dims=ivec3(ti.cast(u[at + 5], ti.i32), ti.cast(u[at + 6], ti.i32),
+                              ti.cast(u[at + 7], ti.i32)))
+
+
+def sdf_info_values(origin, cell: float, dims) -> list[float]:
+    """Host side of :func:`sdf_info` (8 floats)."""
+    return [*map(float, origin), float(cell), 1.0 / float(cell), *map(float, dims)]
+
+
+# -- signed distance sampling (shared with boundary behaviors) -------------------
+@ti.func
+def sdf_value(sdf: ti.template(), s: ti.template(), x: vec3) -> ti.f32:
+    """Trilinear interpolation of the grid ``sdf`` at ``x`` (clamped; beyond the grid a
+    negative value keeps decreasing with the distance to the grid box)."""
+    lo = s.origin
+    hi = s.origin + (s.dims - 1) * s.cell
+    xc = ti.math.clamp(x, lo, hi)
+    f = (xc - lo) * s.inv_cell
+    base = ti.min(ti.cast(ti.floor(f), ti.i32), s.dims - 2)
+    base = ti.max(base, 0)
+    t = f - base
+    v = 0.0
+    for dx, dy, dz in ti.static(ti.ndrange(2, 2, 2)):
+        w = (t[0] if dx else 1.0 - t[0]) * (t[1] if dy else 1.0 - t[1]) * (t[2] if dz else 1.0 - t[2])
+        v += w * sdf[base[0] + dx, base[1] + dy, base[2] + dz]
+    out = (x - xc).norm()
+    if v < 0.0:
+        v -= out
+    return v
+
+
+@ti.func
+def sdf_normal(sdf: ti.template(), s: ti.template(), x: vec3) -> vec3:
+    """Unit gradient of the distance field (points into the fluid's free space)."""
+    e = 0.5 * s.cell
+    g = vec3(0.0)
+    for d in ti.static(range(3)):
+        off = vec3(0.0)
+        off[d] = e
+        g[d] = sdf_value(sdf, s, x + off) - sdf_value(sdf, s, x - off)
+    n = vec3(0.0, 1.0, 0.0)
+    ln = g.norm()
+    if ln > 1e-12:
+        n = g / ln
+    return n
+
+
+@ti.func
+def ztable(zt: ti.template(), wp: ti.template(), row: ti.i32, d: ti.f32) -> ti.f32:
+    """Linear interpolation of wall weight table ``row`` at wall distance ``d``."""
+    v = 0.0
+    if d < wp.dmax:
+        f = ti.max(d, 0.0) * wp.inv_dd
+        k = ti.min(ti.cast(f, ti.i32), wp.nz - 2)
+        t = f - k
+        v = (1.0 - t) * zt[row, k] + t * zt[row, k + 1]
+    return v
+
+
+@ti.func
+def _eos(rho: ti.f32, fp: ti.template()) -> ti.f32:
+    p = 0.0
+    if fp.eos == 0:
+        p = fp.stiffness * (rho - fp.rho0)                                   # eq. 9
+    else:
+        p = fp.stiffness * (ti.pow(ti.max(rho, 0.0) / fp.rho0, fp.gamma) - 1.0)  # eq. 10
+    if fp.clamp and p < 0.0:
+        p = 0.0
+    return p
+
+
+@ti.func
+def _density_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.template(), g: ti.template(),
+                 k: ti.template(), shepard: ti.template()):
+    rho = 0.0
+    vol = 0.0
+    c = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_range(cs, g, c, dy, dz, R)
+        for j in range(b, e):
+            d = xi - x3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                w = poly6(r2, k)
+                m = x1[MASS, j]
+                rho += m * w
+                if ti.static(shepard):
+                    vol += m / x1[DENSITY, j] * w
+    return rho, vol
+
+
+@ti.kernel
+def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
+                  shepard: ti.template(), out: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                  use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
+                  use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+    g = load_grid(grid)
+    k = coeffs_from(u, 0)
+    fp = fluid_params(u)
+    si = sdf_info(u, U_SDF)
+    wp = wall_params(u)
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        xi = f3[POS, i]
+        rho, vol = _density_sum(xi, f3, f1, cs, g, k, shepard)
+        if ti.static(use_bp):
+            r2_, v2_ = _density_sum(xi, b3, b1, bcs, g, k, False)
+            rho += r2_
+            if ti.static(shepard):
+                vol += r2_ / fp.rho0
+        if ti.static(use_mp):
+            r3_, v3_ = _density_sum(xi, m3, m1, mcs, g, k, shepard)
+            rho += r3_
+            vol += v3_
+        if ti.static(use_ww):
+            zr = fp.rho0 * ztable(zt, wp, ZR, sdf_value(sdf, si, xi))
+            rho += zr
+            if ti.static(shepard):
+                vol += zr / fp.rho0
+        if ti.static(shepard):
+            if vol > 1e-6:
+                rho /= vol
+            out[i] = rho
+        else:
+            f1[DENSITY, i] = rho
+            f1[PRESSURE, i] = _eos(rho, fp)
+
+
+@ti.kernel
+def _store_density(f1: ND1, n: ti.i32, u: UNI, rho: ti.types.ndarray(dtype=ti.f32, ndim=1)):
+    fp = fluid_params(u)
+    for i in range(n):
+        f1[DENSITY, i] = rho[i]
+        f1[PRESSURE, i] = _eos(rho[i], fp)
+
+
+@ti.func
+def _pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, skip_self: ti.template(), x3: ti.template(),
+               x1: ti.template(), cs: ti.template(), g: ti.template(), k: ti.template()):
+    """sum m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W  and  sum m_j (v_j - v_i)/rho_j lap W."""
+    ap = vec3(0.0)
+    av = vec3(0.0)
+    c = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_range(cs, g, c, dy, dz, R)
+        for j in range(b, e):
+            if ti.static(skip_self):
+                if j == i:
+                    continue
+            d = xi - x3[POS, j]
+            r2 = d.dot(d)
+            if 0.0 < r2 < k.h2:
+                rl = ti.sqrt(r2)
+                m = x1[MASS, j]
+                rj = x1[DENSITY, j]
+                ap += m * (pti + x1[PRESSURE, j] / (rj * rj)) * spiky_grad(d, rl, k)
+                av += (m / rj * viscosity_lap(rl, k)) * (x3[VEL, j] - vi)
+    return ap, av
+
+
+@ti.func
+def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.template(),
+                   bcs: ti.template(), g: ti.template(), k: ti.template(), bp: ti.template()):
+    """Type-I boundary particles: mirrored (or zero) pressure, friction, eq. 7 repulsion."""
+    ap = vec3(0.0)
+    av = vec3(0.0)
+    alj = vec3(0.0)
+    c = cell_coord(xi, g)
+    rad = ti.max(k.h, bp.r0 if bp.lj else 0.0)
+    R = reach(rad, g)
+    r02 = bp.r0 * bp.r0
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_range(bcs, g, c, dy, dz, R)
+        for j in range(b, e):
+            d = xi - b3[POS, j]
+            r2 = d.dot(d)
+            if 0.0 < r2 < k.h2:
+                rl = ti.sqrt(r2)
+                m = b1[MASS, j]
+                pb = pti if bp.mirror_pressure else 0.0
+                ap += m * (pti + pb) * spiky_grad(d, rl, k)
+                av += (m / bp.rho0 * viscosity_lap(rl, k) * bp.friction) * (b3[VEL, j] - vi)
+            if bp.lj and 0.0 < r2 < r02:
+                # eq. 7: D ((r0/r)^12 - (r0/r)^4) x_ij / r^2, as an acceleration
+                q2 = r02 / r2
+                q4 = q2 * q2
+                alj += bp.D * (q4 * q4 * q4 - q4) / r2 * d
+    return ap, av, alj
+
+
+@ti.kernel
+def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
+                inv_dt2: ti.f32,
+                use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
+                use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+    g = load_grid(grid)
+    k = coeffs_from(u, 0)
+    fp = fluid_params(u)
+    bp = boundary_params(u)
+    si = sdf_info(u, U_SDF)
+    wp = wall_params(u)
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        xi = f3[POS, i]
+        vi = f3[VEL, i]
+        rhoi = f1[DENSITY, i]
+        pti = f1[PRESSURE, i] / (rhoi * rhoi)
+        ap, av = _pair_sums(xi, vi, pti, i, True, f3, f1, cs, g, k)
+        extra = vec3(0.0)
+        if ti.static(use_bp):
+            bap, bav, blj = _boundary_sums(xi, vi, pti, b3, b1, bcs, g, k, bp)
+            ap += bap
+            av += bav
+            extra += blj
+        if ti.static(use_mp):
+            map_, mav = _pair_sums(xi, vi, pti, i, False, m3, m1, mcs, g, k)
+            ap += map_
+            av += mav
+        if ti.static(use_ww):
+            phi = sdf_value(sdf, si, xi)
+            if phi < wp.dmax:
+                nrm = sdf_normal(sdf, si, xi)
+                # wall particles lie along -n: the spiky-gradient sum points along -n
+                if wp.pgrad:
+                    ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
+                av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
+                if wp.push and phi < wp.push_d:
+                    extra += (wp.push_d - phi) * inv_dt2 * nrm      # eq. 18
+        f3[ACC, i] += -ap + (fp.mu / rhoi) * av + extra
+
+
+_DUMMY: dict = {}
+
+
+def dummies():
+    """Tiny placeholder arrays for the boundary slots a fluid does not use."""
+    if not _DUMMY:
+        _DUMMY["f3"] = ti.Vector.ndarray(3, ti.f32, (8, 1))
+        _DUMMY["f1"] = ti.ndarray(ti.f32, (8, 1))
+        _DUMMY["cs"] = ti.ndarray(ti.i32, 4)
+        _DUMMY["sdf"] = ti.ndarray(ti.f32, (2, 2, 2))
+        _DUMMY["zt"] = ti.ndarray(ti.f32, (3, 2))
+        _DUMMY["rho"] = ti.ndarray(ti.f32, 1)
+    return _DUMMY
+
+
+class Fluid(Behavior):
+    """SPH fluid of Müller et al. 2003 (seed sections 2-3): density, pressure, viscosity."""
+
+    default_name = "fluid"
+    reads = ("pos", "vel", "mass")
+    writes = ("density", "pressure", "acc")
+
+    smoothing = Param(0.1, min=1e-4, max=1e3, doc="smoothing length h, the kernels' support (section 3.2.4)")
+    rest_density = Param(1000.0, min=1e-9, max=1e9, doc="rest density rho0 of eqs. 9 and 10")
+    eos = Param("tait", choices=("linear", "tait"), doc="equation of state: linear eq. 9 or Tait eq. 10")
+    stiffness = Param(50000.0, min=0.0, max=1e12, doc="k of eq. 9 or B of eq. 10 (pressure units)")
+    gamma = Param(7.0, min=1.0, max=10.0, doc="exponent gamma of the Tait equation, eq. 10")
+    viscosity = Param(3.5, min=0.0, max=1e9, doc="viscosity coefficient mu of eq. 11")
+    normalize_density = Param(False, doc="Shepard-normalise the density (section 2.1)")
+    clamp_pressure = Param(True, doc="clamp negative pressure to 0 (no tensile clumping at free surfaces)")
+
+    def __init__(self, name=None, enabled=True, **params):
+        super().__init__(name, enabled, **params)
+        self.boundaries: list = []
+        self._rho = None
+        self.uniforms = Uniforms(U_SIZE)
+
+    # -- boundaries plug in here -------------------------------------------
+    def add_boundary(self, boundary) -> None:
+        """Called by boundary behaviors to take part in the density and force sums."""
+        if boundary not in self.boundaries:
+            self.boundaries.append(boundary)
+
+    def remove_boundary(self, boundary) -> None:
+        if boundary in self.boundaries:
+            self.boundaries.remove(boundary)
+
+    # -- stepping ------------------------------------------------------------
+    def radius(self):
+        return self.smoothing
+
+    def length_scale(self):
+        return self.smoothing
+
+    def sound_speed(self) -> float:
+        """c = sqrt(dp/drho) at rest: sqrt(k) for eq. 9, sqrt(B gamma / rho0) for eq. 10."""
+        if self.eos == "linear":
+            return math.sqrt(self.stiffness)
+        return math.sqrt(self.stiffness * self.gamma / self.rest_density)
+
+    def dt_limit(self, vmax: float, amax: float) -> float:
+        h = self.smoothing
+        cfl = self.stage.sim.cfl if self.stage is not None else 0.4
+        dt = cfl * h / (self.sound_speed() + vmax + 1e-12)
+        nu = self.viscosity / self.rest_density
+        if nu > 0:
+            dt = min(dt, 0.125 * h * h / nu)  # Morris et al., seed section 4.1.4
+        return dt
+
+    def _write_uniforms(self) -> None:
+        u = self.uniforms
+        u.set(0, coefficient_values(self.smoothing))
+        u.set(U_RHO0, [self.rest_density, self.stiffness, self.gamma, 0 if self.eos == "linear" else 1,
+                       int(self.clamp_pressure), self.viscosity])
+
+    def _slots(self, dt: float) -> dict:
+        """Arrays of the boundary methods taking part (each writes its uniforms too)."""
+        d = dummies()
+        slots = {"bp": (False, d["f3"], d["f1"], d["cs"]),
+                 "mp": (False, d["f3"], d["f1"], d["cs"]),
+                 "ww": (False, d["sdf"], d["zt"])}
+        for b in self.boundaries:
+            slots.update(b.fluid_slots(self, dt))
+        return slots
+
+    def apply(self, dt: float) -> None:
+        s = self.swarm
+        sp = s.space
+        if sp is None:
+            raise RuntimeError(f"fluid {self.param_prefix!r}: its swarm is in no space")
+        if s.n == 0:
+            return
+        for b in self.boundaries:
+            b.prepare(self, dt)
+        self._write_uniforms()
+        sl = self._slots(dt)
+        u = self.uniforms.sync()
+        bp, mp, ww = sl["bp"], sl["mp"], sl["ww"]
+        cs = sp.cell_start(s)
+        serial = backend.serial(s.n, heavy=True)
+        shepard = bool(self.normalize_density)
+        if shepard and (self._rho is None or self._rho.shape[0] < s.capacity):
+            self._rho = ti.ndarray(ti.f32, s.capacity)
+        out = self._rho if shepard else dummies()["rho"]
+        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, shepard, out, *bp, *mp, *ww)
+        if shepard:
+            _store_density(s.f1, s.n, u, self._rho)
+        for b in self.boundaries:
+            b.after_density(self)
+        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, 1.0 / (dt * dt), *bp, *mp, *ww)
+        for b in self.boundaries:
+            b.after_forces(self, dt)
+
+
+def lattice_density(spacing: float, h: float, mass: float) -> float:
+    """Density (eq. 6) at an interior agent of an infinite cubic lattice: m sum_j W_poly6."""
+    m = int(math.ceil(h / spacing))
+    tot = 0.0
+    c = 315.0 / (64.0 * math.pi * h ** 9)
+    for i in range(-m, m + 1):
+        for j in range(-m, m + 1):
+            for l in range(-m, m + 1):
+                r2 = spacing * spacing * (i * i + j * j + l * l)
+                if r2 < h * h:
+                    tot += c * (h * h - r2) ** 3
+    return mass * tot
+
+
+def block_mass(rest_density: float, spacing: float, h: float) -> float:
+    """Agent mass that gives an interior lattice agent exactly ``rest_density``."""
+    return rest_density / lattice_density(spacing, h, 1.0)
