@@ -1,0 +1,634 @@
+"""A Taichi software renderer: particles as lit sphere impostors, meshes and lines, one depth buffer.
+
+Why not GGUI's ``scene.particles``? Measured on this project's 2-core KVM
+machine with Mesa's software Vulkan (lavapipe), 100k particles at 1280x720:
+``scene.particles`` took ~424 ms a frame and grew the process ~0.28 MB per frame
+(``scene.mesh`` ~0.17 MB), which a 3,000-frame render cannot afford; recreating
+the window does not free it. Splatting the particles into an image with a Taichi
+kernel took ~38 ms a frame with memory flat, and works without Vulkan at all.
+The image can still be shown through GGUI (``canvas.set_image``) for the live
+window and the ``ggui`` backend. (See :func:`isoflow.render.benchmark` for the
+numbers of this implementation.)
+
+How a frame is drawn
+--------------------
+* One ``u64`` per pixel holds ``depth_bits << 32 | rgb8``: the depth is the view
+  distance as a positive ``f32``, whose bit pattern orders like the number, so a
+  single ``atomic_min`` keeps the nearest fragment *and its color* at once, in one
+  pass, whatever order the threads run in (ties resolve to the smaller color, so
+  the image is deterministic). A plain read skips the lighting and the atomic when
+  the fragment is already hidden. Colors are 8-bit from there on, which is what the
+  video gets. Measured against two passes (u32 depth ``atomic_min``, then color
+  where the depth matches), same splat code, 1280x720, 2-core VM:
+  10k particles 21 ms vs 34 ms, 100k particles 55 ms vs 99 ms a frame.
+* Particles (one kernel launch per drawn swarm, compiled once per shader): the
+  agent's centre is projected, its radius is the swarm's ``size`` row (or
+  ``render.point_size`` where that is 0) times ``render.point_scale`` times the
+  draw's ``radius_scale``; every pixel of the disc gets the sphere's depth
+  ``d - r*sqrt(1 - q^2)`` and normal, Lambert + ambient + Blinn-Phong light. A
+  particle under a pixel still gets its centre pixel. Agents behind the near
+  plane, beyond the far plane, or off screen are skipped.
+* Solid meshes: flat-lit triangles (two-sided), clipped against the near plane,
+  top-left fill rule, perspective-correct depth. Wireframes and lines: depth
+  tested segments ``width`` pixels wide.
+* Transparent meshes, after everything opaque: order-independent blending
+  (weighted average of the transparent colors in front of the opaque surface,
+  total coverage ``1 - prod(1 - alpha)`` accumulated as a sum of logs).
+* A resolve pass writes the float image (``(W, H)`` y-up, for ``canvas.set_image``)
+  and the ``uint8`` image (``(H, W, 3)`` rows top-first, for video) and clears the
+  buffers for the next frame.
+
+Kernel arguments are ndarrays and scalars only (a struct argument costs
+~75 us of Python per launch here); camera and light travel in one small f32
+array uploaded only when it changed.
+"""
+from typing import Any
+
+import numpy as np
+import taichi as ti
+
+from .. import backend
+from ..errors import RenderError
+from ..swarm import (ACC, AGE, COLOR, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, SIZE,
+                     VEL)
+from ..uniforms import Uniforms
+from .camera import Camera
+from .drawlist import DrawList, Lines, Mesh, Particles
+from .settings import RenderSettings
+from .shading import (D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_TIME, D_USE_COLOR, DRAW_SLOTS, Particle,
+                      Shader, load_shader, read_uniform)
+
+vec3 = ti.math.vec3
+FU = ti.types.ndarray(dtype=ti.f32, ndim=1)
+BUF = ti.types.ndarray(dtype=ti.u64, ndim=2)
+ACCB = ti.types.ndarray(dtype=ti.f32, ndim=3)
+V3 = ti.types.ndarray(dtype=vec3, ndim=1)
+F3 = ti.types.ndarray(dtype=ti.math.ivec3, ndim=1)
+U8 = ti.types.ndarray(dtype=ti.u8, ndim=3)
+
+EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+# frame uniform slots
+F_VIEW, F_ORTHO, F_K, F_CX, F_CY, F_NEAR, F_FAR, F_W, F_H = 0, 12, 13, 14, 15, 16, 17, 18, 19
+F_LIGHT, F_AMBIENT, F_SPEC, F_SHINE, F_HALF, F_BG = 20, 23, 24, 25, 26, 29
+FRAME_SLOTS = 32
+# mesh / line uniform slots
+M_COLOR, M_ALPHA, M_WIDTH = 0, 3, 4
+
+
+# -- shared helpers -------------------------------------------------------------------
+@ti.func
+def to_view(fu: ti.template(), p):
+    return vec3(fu[0] * p.x + fu[1] * p.y + fu[2] * p.z + fu[3],
+                fu[4] * p.x + fu[5] * p.y + fu[6] * p.z + fu[7],
+                fu[8] * p.x + fu[9] * p.y + fu[10] * p.z + fu[11])
+
+
+@ti.func
+def to_screen(fu: ti.template(), v):
+    """View space -> (x, y up, depth) in pixels."""
+    depth = -v.z
+    s = fu[F_K]
+    if fu[F_ORTHO] < 0.5:
+        s = s / depth
+    return vec3(fu[F_CX] + s * v.x, fu[F_CY] + s * v.y, depth)
+
+
+@ti.func
+def light(fu: ti.template(), base, n):
+    """Lambert + ambient + Blinn-Phong for a unit view-space normal ``n``."""
+    l = vec3(fu[F_LIGHT], fu[F_LIGHT + 1], fu[F_LIGHT + 2])
+    h = vec3(fu[F_HALF], fu[F_HALF + 1], fu[F_HALF + 2])
+    amb = fu[F_AMBIENT]
+    ndl = n.dot(l)
+    c = base * amb
+    if ndl > 0.0:
+        x = ti.max(n.dot(h), 0.0)
+        shine = fu[F_SHINE]
+        # Schlick's x^n ~ x / (n - n x + x): the same highlight without pow()
+        c += base * ((1.0 - amb) * ndl) + fu[F_SPEC] * x / (shine - shine * x + x)
+    return c
+
+
+@ti.func
+def pack(depth, c):
+    q = ti.cast(ti.math.clamp(c, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+    rgb = q[0] | (q[1] << 8) | (q[2] << 16)
+    bits = ti.bit_cast(ti.max(depth, 0.0), ti.u32)
+    return (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
+
+
+@ti.func
+def emit(buf: ti.template(), x, y, v):
+    if v < buf[x, y]:
+        ti.atomic_min(buf[x, y], v)
+
+
+@ti.func
+def depth_of(buf: ti.template(), x, y):
+    v = buf[x, y]
+    d = 3.0e38   # nothing drawn here yet: infinitely far
+    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+        d = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+    return d
+
+
+# -- particles ----------------------------------------------------------------------
+def particle_kernel(shader: Shader):
+    """The splat kernel of ``shader`` (built and compiled once per process)."""
+    kern = shader.kernels.get("splat")
+    if kern is not None:
+        return kern
+    shade, UT, layout, lighting = shader.shade, shader.uniform_struct, shader.layout, shader.lighting
+
+    @ti.kernel
+    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, serial: ti.template()):
+        W = ti.cast(fu[F_W], ti.i32)
+        H = ti.cast(fu[F_H], ti.i32)
+        near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
+        u = UT(*[read_uniform(du, ti.static(L[0]), ti.static(L[1]), ti.static(L[2])) for L in ti.static(layout)])
+        ti.loop_config(serialize=serial)
+        for i in range(n):
+            pos = f3[POS, i]
+            v = to_view(fu, pos)
+            depth = -v.z
+            size = f1[SIZE, i]
+            r = du[D_DEFAULT_SIZE] * du[D_RADIUS]
+            if size > 0.0:
+                r = size * du[D_RADIUS]
+            if depth - r > near and depth - r < far and r > 0.0:
+                s = to_screen(fu, v)
+                sx, sy = s.x, s.y
+                rp = r * k
+                if fu[F_ORTHO] < 0.5:
+                    rp = rp / depth
+                if ti.abs(sx) < 1.0e7 and ti.abs(sy) < 1.0e7 and rp < 1.0e6:
+                    x0 = ti.max(0, ti.cast(ti.floor(sx - rp), ti.i32))
+                    x1 = ti.min(W - 1, ti.cast(ti.floor(sx + rp), ti.i32))
+                    y0 = ti.max(0, ti.cast(ti.floor(sy - rp), ti.i32))
+                    y1 = ti.min(H - 1, ti.cast(ti.floor(sy + rp), ti.i32))
+                    if x0 <= x1 and y0 <= y1:
+                        vel = f3[VEL, i]
+                        p = Particle(pos=pos, vel=vel, acc=f3[ACC, i], color=f3[COLOR, i], mass=f1[MASS, i],
+                                     density=f1[DENSITY, i], pressure=f1[PRESSURE, i], size=size, radius=r,
+                                     age=f1[AGE, i], lifetime=f1[LIFETIME, i], speed=vel.norm(), depth=depth,
+                                     time=du[D_TIME], rest_density=du[D_REST], index=i, id=i1[ID, i], n=n)
+                        base = shade(p, u)
+                        if du[D_USE_COLOR] > 0.5:
+                            base = vec3(du[D_COLOR], du[D_COLOR + 1], du[D_COLOR + 2])
+                        if rp < 0.75:  # under a pixel: its centre pixel, facing the camera
+                            cx = ti.cast(ti.floor(sx), ti.i32)
+                            cy = ti.cast(ti.floor(sy), ti.i32)
+                            if 0 <= cx < W and 0 <= cy < H:
+                                c = base
+                                if ti.static(lighting):
+                                    c = light(fu, base, vec3(0.0, 0.0, 1.0))
+                                emit(buf, cx, cy, pack(depth - r, c))
+                        else:
+                            inv = 1.0 / rp
+                            for px in range(x0, x1 + 1):
+                                dx = (px + 0.5 - sx) * inv
+                                if dx * dx < 1.0:
+                                    # the disc's rows in this column: pixel centres within +-h of sy
+                                    h = ti.sqrt(1.0 - dx * dx) * rp
+                                    ya = ti.max(y0, ti.cast(ti.ceil(sy - h - 0.5), ti.i32))
+                                    yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
+                                    for py in range(ya, yb + 1):
+                                        dy = (py + 0.5 - sy) * inv
+                                        nz = ti.sqrt(ti.max(1.0 - dx * dx - dy * dy, 0.0))
+                                        d = depth - r * nz
+                                        # early depth test: light only fragments in front
+                                        if (ti.cast(ti.bit_cast(d, ti.u32), ti.u64) << ti.u64(32)) < buf[px, py]:
+                                            c = base
+                                            if ti.static(lighting):
+                                                c = light(fu, base, vec3(dx, dy, nz))
+                                            ti.atomic_min(buf[px, py], pack(d, c))
+
+    shader.kernels["splat"] = splat
+    return splat
+
+
+def colorize_kernel(shader: Shader):
+    """A kernel writing ``shade(p, u)`` of every agent into a color array (ggui-scene backend)."""
+    kern = shader.kernels.get("colorize")
+    if kern is not None:
+        return kern
+    shade, UT, layout = shader.shade, shader.uniform_struct, shader.layout
+
+    @ti.kernel
+    def colorize(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, pos_out: ti.template(),
+                 col_out: ti.template(), rad_out: ti.template()):
+        u = UT(*[read_uniform(du, ti.static(L[0]), ti.static(L[1]), ti.static(L[2])) for L in ti.static(layout)])
+        for i in range(n):
+            pos = f3[POS, i]
+            vel = f3[VEL, i]
+            size = f1[SIZE, i]
+            r = du[D_DEFAULT_SIZE] * du[D_RADIUS]
+            if size > 0.0:
+                r = size * du[D_RADIUS]
+            p = Particle(pos=pos, vel=vel, acc=f3[ACC, i], color=f3[COLOR, i], mass=f1[MASS, i],
+                         density=f1[DENSITY, i], pressure=f1[PRESSURE, i], size=size, radius=r,
+                         age=f1[AGE, i], lifetime=f1[LIFETIME, i], speed=vel.norm(), depth=-to_view(fu, pos).z,
+                         time=du[D_TIME], rest_density=du[D_REST], index=i, id=i1[ID, i], n=n)
+            c = shade(p, u)
+            if du[D_USE_COLOR] > 0.5:
+                c = vec3(du[D_COLOR], du[D_COLOR + 1], du[D_COLOR + 2])
+            pos_out[i] = pos
+            col_out[i] = ti.math.clamp(c, 0.0, 1.0)
+            rad_out[i] = r
+
+    shader.kernels["colorize"] = colorize
+    return colorize
+
+
+# -- triangles ------------------------------------------------------------------------
+@ti.func
+def _edge(a, b, px, py):
+    return (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)
+
+
+@ti.func
+def _top_left(a, b):
+    """Edge a->b of a counter-clockwise (y up) triangle owns the pixels exactly on it."""
+    dx, dy = b.x - a.x, b.y - a.y
+    return dy < 0.0 or (dy == 0.0 and dx < 0.0)
+
+
+@ti.func
+def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), va, vb, vc, color, transparent,
+                alpha, W, H):
+    s0, s1, s2 = to_screen(fu, va), to_screen(fu, vb), to_screen(fu, vc)
+    area = _edge(s0, s1, s2.x, s2.y)
+    if area < 0.0:
+        s1, s2 = s2, s1
+        area = -area
+    if area > 0.0:
+        x0 = ti.max(0, ti.cast(ti.floor(ti.min(s0.x, s1.x, s2.x)), ti.i32))
+        x1 = ti.min(W - 1, ti.cast(ti.floor(ti.max(s0.x, s1.x, s2.x)), ti.i32))
+        y0 = ti.max(0, ti.cast(ti.floor(ti.min(s0.y, s1.y, s2.y)), ti.i32))
+        y1 = ti.min(H - 1, ti.cast(ti.floor(ti.max(s0.y, s1.y, s2.y)), ti.i32))
+        t12, t20, t01 = _top_left(s1, s2), _top_left(s2, s0), _top_left(s0, s1)
+        persp = fu[F_ORTHO] < 0.5
+        inv_area = 1.0 / area
+        for px in range(x0, x1 + 1):
+            for py in range(y0, y1 + 1):
+                fx, fy = px + 0.5, py + 0.5
+                w0 = _edge(s1, s2, fx, fy)
+                w1 = _edge(s2, s0, fx, fy)
+                w2 = _edge(s0, s1, fx, fy)
+                if (w0 > 0.0 or (w0 == 0.0 and t12)) and (w1 > 0.0 or (w1 == 0.0 and t20)) and \
+                        (w2 > 0.0 or (w2 == 0.0 and t01)):
+                    b0, b1, b2 = w0 * inv_area, w1 * inv_area, w2 * inv_area
+                    d = b0 * s0.z + b1 * s1.z + b2 * s2.z
+                    if persp:
+                        d = 1.0 / (b0 / s0.z + b1 / s1.z + b2 / s2.z)
+                    if transparent:
+                        if d < depth_of(buf, px, py):
+                            ti.atomic_add(acc[px, py, 0], color.x * alpha)
+                            ti.atomic_add(acc[px, py, 1], color.y * alpha)
+                            ti.atomic_add(acc[px, py, 2], color.z * alpha)
+                            ti.atomic_add(acc[px, py, 3], alpha)
+                            ti.atomic_add(acc[px, py, 4], ti.log(1.0 - alpha))
+                    else:
+                        emit(buf, px, py, pack(d, color))
+
+
+@ti.kernel
+def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc: ACCB, transparent: ti.i32,
+                serial: ti.template()):
+    """Flat-lit, two-sided triangles, clipped against the near plane; opaque or blended."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    near = fu[F_NEAR]
+    base = vec3(mu[M_COLOR], mu[M_COLOR + 1], mu[M_COLOR + 2])
+    alpha = ti.min(mu[M_ALPHA], 0.999)
+    ti.loop_config(serialize=serial)
+    for f in range(nf):
+        idx = faces[f]
+        tri = ti.Matrix.zero(ti.f32, 3, 3)
+        for j in ti.static(range(3)):
+            v = to_view(fu, verts[idx[j]])
+            tri[j, 0], tri[j, 1], tri[j, 2] = v.x, v.y, v.z
+        a = vec3(tri[0, 0], tri[0, 1], tri[0, 2])
+        b = vec3(tri[1, 0], tri[1, 1], tri[1, 2])
+        c = vec3(tri[2, 0], tri[2, 1], tri[2, 2])
+        nrm = (b - a).cross(c - a)
+        ln = nrm.norm()
+        if ln > 0.0:
+            nrm = nrm / ln
+            towards = vec3(0.0, 0.0, 1.0)
+            if fu[F_ORTHO] < 0.5:
+                towards = -a
+            if nrm.dot(towards) < 0.0:
+                nrm = -nrm
+            color = light(fu, base, nrm)
+            # Sutherland-Hodgman against the near plane (depth = -z >= near): up to 4 vertices
+            poly = ti.Matrix.zero(ti.f32, 4, 3)
+            m = 0
+            for j in range(3):
+                p = vec3(tri[j, 0], tri[j, 1], tri[j, 2])
+                q = vec3(tri[(j + 1) % 3, 0], tri[(j + 1) % 3, 1], tri[(j + 1) % 3, 2])
+                dp, dq = -p.z - near, -q.z - near
+                if dp >= 0.0:
+                    poly[m, 0], poly[m, 1], poly[m, 2] = p.x, p.y, p.z
+                    m += 1
+                if (dp >= 0.0) != (dq >= 0.0):
+                    x = p + (q - p) * (dp / (dp - dq))
+                    poly[m, 0], poly[m, 1], poly[m, 2] = x.x, x.y, x.z
+                    m += 1
+            if m >= 3:
+                p0 = vec3(poly[0, 0], poly[0, 1], poly[0, 2])
+                for t in range(m - 2):
+                    p1 = vec3(poly[t + 1, 0], poly[t + 1, 1], poly[t + 1, 2])
+                    p2 = vec3(poly[t + 2, 0], poly[t + 2, 1], poly[t + 2, 2])
+                    _raster_tri(fu, buf, acc, p0, p1, p2, color, transparent, alpha, W, H)
+
+
+# -- lines -----------------------------------------------------------------------------
+@ti.kernel
+def line_kernel(pts: V3, ns: ti.i32, fu: FU, lu: FU, buf: BUF, serial: ti.template()):
+    """Depth-tested segments ``pts[2s] - pts[2s+1]``, ``lu[M_WIDTH]`` pixels wide, unlit."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    near = fu[F_NEAR]
+    color = vec3(lu[M_COLOR], lu[M_COLOR + 1], lu[M_COLOR + 2])
+    ws = ti.max(1, ti.cast(ti.round(lu[M_WIDTH]), ti.i32))
+    half = 0.5 * ws
+    ti.loop_config(serialize=serial)
+    for s in range(ns):
+        a = to_view(fu, pts[2 * s])
+        b = to_view(fu, pts[2 * s + 1])
+        da, db = -a.z - near, -b.z - near
+        if da >= 0.0 or db >= 0.0:
+            if da < 0.0:
+                a = a + (b - a) * (da / (da - db))
+            elif db < 0.0:
+                b = b + (a - b) * (db / (db - da))
+            sa, sb = to_screen(fu, a), to_screen(fu, b)
+            # Liang-Barsky clip of the screen segment to the image grown by the width
+            t0, t1 = 0.0, 1.0
+            dx, dy = sb.x - sa.x, sb.y - sa.y
+            ok = True
+            for e in ti.static(range(4)):
+                p = -dx if e == 0 else (dx if e == 1 else (-dy if e == 2 else dy))
+                qv = sa.x + half if e == 0 else (W + half - sa.x if e == 1 else
+                                                 (sa.y + half if e == 2 else H + half - sa.y))
+                if p == 0.0:
+                    if qv < 0.0:
+                        ok = False
+                else:
+                    r = qv / p
+                    if p < 0.0:
+                        t0 = ti.max(t0, r)
+                    else:
+                        t1 = ti.min(t1, r)
+            if ok and t0 <= t1:
+                length = ti.max(ti.abs(dx), ti.abs(dy)) * (t1 - t0)
+                steps = ti.cast(ti.ceil(length), ti.i32) + 1
+                for j in range(steps):
+                    t = t0 + (t1 - t0) * (j / ti.max(steps - 1, 1))
+                    x, y = sa.x + dx * t, sa.y + dy * t
+                    d = sa.z + (sb.z - sa.z) * t
+                    if fu[F_ORTHO] < 0.5:
+                        d = 1.0 / ((1.0 - t) / sa.z + t / sb.z)
+                    v = pack(d * (1.0 - 1.0e-5), color)   # lines win ties with the faces they outline
+                    bx = ti.cast(ti.floor(x - half + 0.5), ti.i32)
+                    by = ti.cast(ti.floor(y - half + 0.5), ti.i32)
+                    for ox in range(ws):
+                        for oy in range(ws):
+                            X, Y = bx + ox, by + oy
+                            if 0 <= X < W and 0 <= Y < H:
+                                emit(buf, X, Y, v)
+
+
+# -- resolve ---------------------------------------------------------------------------
+@ti.kernel
+def _clear(buf: BUF, acc: ACCB):
+    for x, y in buf:
+        buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+        for k in ti.static(range(5)):
+            acc[x, y, k] = 0.0
+
+
+@ti.kernel
+def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, fu: FU, serial: ti.template()):
+    """Background, transparent blend, write both images, clear the buffers."""
+    H = ti.cast(fu[F_H], ti.i32)
+    bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
+    bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+    W = ti.cast(fu[F_W], ti.i32)
+    ti.loop_config(serialize=serial)
+    for x, y in ti.ndrange(W, H):
+        v = buf[x, y]
+        q = bgq
+        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+            rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+            q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
+        wa = acc[x, y, 3]
+        if wa > 0.0:
+            cover = 1.0 - ti.exp(acc[x, y, 4])
+            avg = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2]) / wa
+            c = ti.cast(q, ti.f32) / 255.0 * (1.0 - cover) + avg * cover
+            q = ti.cast(ti.math.clamp(c, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+            for k in ti.static(range(5)):
+                acc[x, y, k] = 0.0
+        # GGUI's canvas truncates f*255: store (q + 0.5)/255 so it reads back exactly q
+        img[x, y] = ti.min((ti.cast(q, ti.f32) + 0.5) / 255.0, 1.0)
+        for k in ti.static(range(3)):
+            out[H - 1 - y, x, k] = ti.cast(q[k], ti.u8)
+        buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+
+
+# -- host side ---------------------------------------------------------------------------
+class _Slot:
+    """Device copies of one draw item's arrays, re-uploaded only when the host data change."""
+
+    def __init__(self):
+        self.host: dict[str, np.ndarray] = {}
+        self.dev: dict[str, Any] = {}
+        self.uni = Uniforms(DRAW_SLOTS + 64)
+
+    def upload(self, name: str, arr: np.ndarray, make):
+        old = self.host.get(name)
+        if old is not None and old.shape == arr.shape and np.array_equal(old, arr):
+            return self.dev[name]
+        dev = self.dev.get(name)
+        if dev is None or old is None or old.shape != arr.shape:
+            dev = make(arr.shape[0])
+            self.dev[name] = dev
+        dev.from_numpy(arr)
+        self.host[name] = arr.copy()
+        return dev
+
+
+def _unique_edges(faces: np.ndarray) -> np.ndarray:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e, axis=0)
+
+
+class Renderer:
+    """Draws a :class:`DrawList` into a ``width`` x ``height`` image.
+
+    ``image``: ``ti.Vector.field(3, ti.f32, (W, H))``, y up (``canvas.set_image(r.image)``).
+    :meth:`to_numpy`: ``uint8 (H, W, 3)``, rows top-first (for video and PNG).
+    ``sketch_dir``: also look for shaders in ``<sketch_dir>/shaders``.
+    """
+
+    def __init__(self, width: int, height: int, *, sketch_dir=None):
+        backend.ensure()
+        self.width, self.height = int(width), int(height)
+        if self.width < 1 or self.height < 1:
+            raise RenderError(f"image size {self.width}x{self.height}: both must be at least 1 pixel")
+        W, H = self.width, self.height
+        self.sketch_dir = sketch_dir
+        self.image = ti.Vector.field(3, ti.f32, (W, H))
+        # the resolve kernel writes straight into this numpy array (no copy on the CPU backend;
+        # ndarray.to_numpy() of the same 2.7 MB took ~20 ms here)
+        self._u8 = np.zeros((H, W, 3), np.uint8)
+        self._buf = ti.ndarray(ti.u64, (W, H))
+        self._acc = ti.ndarray(ti.f32, (W, H, 5))
+        _clear(self._buf, self._acc)
+        self._fu = Uniforms(FRAME_SLOTS)
+        self._slots: dict[tuple, _Slot] = {}
+        self._shaders: dict[str, Shader] = {}
+        self._serial_px = backend.serial(W * H)
+        self.frames = 0
+
+    # -- per frame ------------------------------------------------------------------
+    def shader(self, name: str) -> Shader:
+        sh = self._shaders.get(name)
+        if sh is None:
+            sh = load_shader(name, self.sketch_dir)
+            self._shaders[name] = sh
+        return sh
+
+    def frame_uniforms(self, camera: Camera, settings: RenderSettings, background=None) -> np.ndarray:
+        """Fill and upload the frame's uniform array; returns the host copy."""
+        W, H = self.width, self.height
+        fu = self._fu
+        view = camera.view_matrix()
+        if float(camera.far) <= float(camera.near):
+            raise RenderError(f"camera.far = {camera.far:g} must be larger than camera.near = {camera.near:g}")
+        fu.set(F_VIEW, view[:3, :4].reshape(-1))
+        fu.set(F_ORTHO, 1.0 if camera.projection == "orthographic" else 0.0)
+        fu.set(F_K, camera.pixels_per_unit(H))
+        fu.set(F_CX, [0.5 * W, 0.5 * H, camera.near, camera.far, W, H])
+        ld = view[:3, :3] @ np.asarray(settings.light_dir, np.float64)
+        n = np.linalg.norm(ld)
+        ld = ld / n if n > 0 else np.array([0.0, 0.0, 1.0])
+        half = ld + np.array([0.0, 0.0, 1.0])
+        half = half / (np.linalg.norm(half) or 1.0)
+        fu.set(F_LIGHT, ld)
+        fu.set(F_AMBIENT, [settings.ambient, settings.specular, settings.shininess])
+        fu.set(F_HALF, half)
+        fu.set(F_BG, settings.background if background is None else background)
+        fu.sync()
+        return fu.host
+
+    def _slot(self, key) -> _Slot:
+        s = self._slots.get(key)
+        if s is None:
+            s = self._slots[key] = _Slot()
+        return s
+
+    def render(self, drawlist: DrawList, camera: Camera, settings: RenderSettings) -> None:
+        """Draw ``drawlist`` as seen by ``camera``; the result is in :attr:`image` / :meth:`to_numpy`."""
+        self.frame_uniforms(camera, settings, drawlist.background)
+        fu = self._fu.device
+        later: list[tuple[int, Mesh]] = []
+        for k, item in enumerate(drawlist.items):
+            if isinstance(item, Particles):
+                self._particles(k, item, drawlist, settings, fu)
+            elif isinstance(item, Mesh):
+                if item.mode == "transparent":
+                    later.append((k, item))
+                elif item.mode == "wireframe":
+                    self._wireframe(k, item, fu)
+                else:
+                    self._mesh(k, item, fu, 0)
+            elif isinstance(item, Lines):
+                self._lines(k, item, fu)
+            else:
+                raise RenderError(f"cannot draw {type(item).__name__}; a DrawList holds Particles, Mesh, Lines")
+        for k, item in later:
+            self._mesh(k, item, fu, 1)
+        _resolve(self.image, self._u8, self._buf, self._acc, fu, self._serial_px)
+        self.frames += 1
+
+    def _particles(self, k: int, item: Particles, dl: DrawList, settings: RenderSettings, fu) -> None:
+        sw = item.swarm
+        if sw.n == 0:
+            return
+        sh = self.shader(item.shader or settings.shader)
+        slot = self._slot(("p", k))
+        if slot.uni.host.shape[0] < sh.size:
+            slot.uni = Uniforms(sh.size + 16)
+        h = slot.uni.host
+        h[D_RADIUS] = settings.point_scale * item.radius_scale
+        h[D_DEFAULT_SIZE] = settings.point_size
+        h[D_USE_COLOR] = 0.0 if item.color is None else 1.0
+        h[D_COLOR:D_COLOR + 3] = item.color if item.color is not None else (0.0, 0.0, 0.0)
+        h[D_TIME] = dl.time
+        h[D_REST] = sw.rest_density
+        sh.pack(item.params, h)
+        kern = particle_kernel(sh)
+        try:
+            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, backend.serial(sw.n, heavy=True))
+        except ti.TaichiCompilationError as e:
+            raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
+
+    def _mesh_arrays(self, slot: _Slot, item: Mesh):
+        v, f = item.vertices, item.faces
+        if isinstance(v, np.ndarray):
+            v = slot.upload("v", np.ascontiguousarray(v, np.float32),
+                            lambda n: ti.Vector.ndarray(3, ti.f32, n))
+        if isinstance(f, np.ndarray):
+            f = slot.upload("f", np.ascontiguousarray(f, np.int32),
+                            lambda n: ti.Vector.ndarray(3, ti.i32, n))
+        return v, f
+
+    def _mesh(self, k: int, item: Mesh, fu, transparent: int) -> None:
+        slot = self._slot(("m", k))
+        v, f = self._mesh_arrays(slot, item)
+        nf = f.shape[0]
+        if nf == 0:
+            return
+        slot.uni.set(M_COLOR, item.color)
+        slot.uni.set(M_ALPHA, item.alpha)
+        mesh_kernel(v, f, nf, fu, slot.uni.sync(), self._buf, self._acc, transparent,
+                    backend.serial(nf, heavy=True))
+
+    def _wireframe(self, k: int, item: Mesh, fu) -> None:
+        slot = self._slot(("w", k))
+        faces = item.faces if isinstance(item.faces, np.ndarray) else item.faces.to_numpy()
+        verts = item.vertices if isinstance(item.vertices, np.ndarray) else item.vertices.to_numpy()
+        key = slot.host.get("faces")
+        if key is None or key.shape != faces.shape or not np.array_equal(key, faces):
+            slot.host["faces"] = np.array(faces, copy=True)
+            slot.host["edges"] = _unique_edges(np.asarray(faces, np.int64))
+        seg = np.asarray(verts, np.float32)[slot.host["edges"].reshape(-1)]
+        self._draw_segments(slot, seg, item.color, item.line_width, fu)
+
+    def _lines(self, k: int, item: Lines, fu) -> None:
+        seg = item.segments().reshape(-1, 3)
+        self._draw_segments(self._slot(("l", k)), seg, item.color, item.width, fu)
+
+    def _draw_segments(self, slot: _Slot, seg: np.ndarray, color, width, fu) -> None:
+        ns = len(seg) // 2
+        if ns == 0:
+            return
+        pts = slot.upload("seg", np.ascontiguousarray(seg, np.float32), lambda n: ti.Vector.ndarray(3, ti.f32, n))
+        slot.uni.set(M_COLOR, color)
+        slot.uni.set(M_WIDTH, width)
+        line_kernel(pts, ns, fu, slot.uni.sync(), self._buf, backend.serial(ns, heavy=True))
+
+    # -- output -----------------------------------------------------------------------
+    def to_numpy(self, copy: bool = True) -> np.ndarray:
+        """The last frame as ``uint8 (H, W, 3)``, rows top-first (``copy=False``: the
+        renderer's own array, overwritten by the next :meth:`render`)."""
+        return self._u8.copy() if copy else self._u8
+
+    def forget(self) -> None:
+        """Drop cached per-item device arrays (when a sketch is rebuilt)."""
+        self._slots.clear()

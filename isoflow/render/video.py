@@ -1,0 +1,294 @@
+"""Frame output: H.264 MP4 through imageio-ffmpeg, or a PNG sequence.
+
+:func:`open_output` picks the writer from the path:
+
+* ``*.mp4``, ``*.m4v``, ``*.mov``: :class:`VideoWriter`, H.264 (libx264) in
+  ``yuv420p`` with ``+faststart``, which plays in browsers and QuickTime. yuv420p
+  needs an even width and height; odd sizes raise :class:`RenderError` up front.
+* a folder (an existing directory, a path ending in ``/``, or a path without a
+  suffix): PNG files ``frame_00000.png``, ``frame_00001.png``, ... inside it;
+* a pattern such as ``out/frame_%04d.png``: PNG files numbered by the pattern.
+
+Nothing half-written is left behind. The video goes to a hidden temporary file
+in the destination folder (``.<name>.<random>.partial.mp4``) that is moved into
+place only by a successful :meth:`VideoWriter.close`; :meth:`~VideoWriter.abort`
+deletes it. Each PNG is written to a temporary name and renamed.
+
+Ctrl-C: imageio-ffmpeg starts ffmpeg in its own process group, so the
+interrupt reaches Python only; :meth:`VideoWriter.write` holds the interrupt back
+until the frame is fully handed to ffmpeg (a half-sent frame would kill the
+encoder), then raises it. The caller then calls :meth:`~VideoWriter.close` and
+gets a valid, shorter video (``with open_output(...) as w`` does that: on
+KeyboardInterrupt it closes, on any other error it aborts). A second Ctrl-C
+while closing gives up and removes the temporary file.
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import tempfile
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RenderError
+from .settings import check_even
+
+VIDEO_EXTS = (".mp4", ".m4v", ".mov")
+IMAGE_EXTS = (".png",)
+_PATTERN = re.compile(r"%0?\d*d")
+
+
+@contextmanager
+def _hold_sigint():
+    """Defer one SIGINT until the block ends (main thread only); a second one interrupts at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    old = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        got.append(signum)
+        signal.signal(signal.SIGINT, old if callable(old) else signal.default_int_handler)
+
+    try:
+        signal.signal(signal.SIGINT, handler)
+    except (ValueError, TypeError):  # not allowed here: run unprotected
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if got:
+        raise KeyboardInterrupt
+
+
+def _check_frame(frame: np.ndarray, width: int, height: int) -> np.ndarray:
+    a = np.asarray(frame)
+    if a.shape != (height, width, 3):
+        raise RenderError(f"frame has shape {a.shape}; this output expects ({height}, {width}, 3) "
+                          f"(rows top-first, RGB)")
+    if a.dtype != np.uint8:
+        raise RenderError(f"frame dtype is {a.dtype}; expected uint8")
+    return np.ascontiguousarray(a)
+
+
+class VideoWriter:
+    """H.264 MP4 writer. ``write(frame)`` takes ``uint8 (height, width, 3)`` rows top-first.
+
+    Args:
+        path: destination (.mp4, .m4v or .mov); its folder is created if needed.
+        crf: x264 constant rate factor (0 lossless .. 51 worst; 18 looks lossless).
+        preset: x264 speed preset.
+    """
+
+    def __init__(self, path, width: int, height: int, fps: float = 30, *, crf: int = 18,
+                 preset: str = "medium"):
+        import imageio_ffmpeg
+        self.path = Path(path)
+        if self.path.suffix.lower() not in VIDEO_EXTS:
+            raise RenderError(f"{self.path}: a video needs one of the extensions {', '.join(VIDEO_EXTS)}")
+        self.width, self.height, self.fps = int(width), int(height), fps
+        check_even(self.width, self.height)
+        if not 0 <= int(crf) <= 51:
+            raise RenderError(f"render.crf = {crf}: must be in [0, 51]")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".partial" + self.path.suffix,
+                                       dir=self.path.parent)
+            os.close(fd)
+        except OSError as e:
+            raise RenderError(f"cannot write the video {self.path}: {e}") from None
+        self.tmp_path = Path(tmp)
+        self.frames = 0
+        self.closed = False
+        out = ["-preset", str(preset), "-crf", str(int(crf)), "-movflags", "+faststart"]
+        if self.path.suffix.lower() == ".mov":
+            out += ["-f", "mov"]
+        else:
+            out += ["-f", "mp4"]
+        self._gen = imageio_ffmpeg.write_frames(str(self.tmp_path), (self.width, self.height), fps=fps,
+                                                codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                                quality=None, macro_block_size=1, ffmpeg_log_level="error",
+                                                output_params=out)
+        try:
+            with _hold_sigint():
+                self._gen.send(None)  # starts ffmpeg
+        except BaseException:
+            self._discard()
+            raise
+
+    def write(self, frame: np.ndarray) -> None:
+        """Append one frame (uint8 (H, W, 3), rows top-first)."""
+        if self.closed:
+            raise RenderError(f"{self.path}: write() after close()/abort()")
+        a = _check_frame(frame, self.width, self.height)
+        with _hold_sigint():  # a Ctrl-C during the send is raised after it, the frame counted
+            try:
+                self._gen.send(a)
+            except (OSError, StopIteration) as e:
+                self.abort()
+                raise RenderError(f"ffmpeg stopped while writing {self.path}: {e}") from None
+            self.frames += 1
+
+    def close(self) -> Path:
+        """Finish the video and move it into place; returns its path. Closing twice is a no-op."""
+        if self.closed:
+            return self.path
+        if self.frames == 0:
+            self.abort()
+            raise RenderError(f"{self.path}: no frames were written; nothing saved")
+        try:
+            with _hold_sigint():
+                self._gen.close()
+        except KeyboardInterrupt:
+            self._discard()
+            raise
+        except Exception as e:
+            self._discard()
+            raise RenderError(f"ffmpeg failed to finish {self.path}: {e}") from None
+        self.closed = True
+        if not self.tmp_path.exists() or self.tmp_path.stat().st_size == 0:
+            raise RenderError(f"ffmpeg wrote nothing for {self.path}")
+        try:  # mkstemp made it private (0600); give it the permissions a normal file gets
+            um = os.umask(0)
+            os.umask(um)
+            os.chmod(self.tmp_path, 0o666 & ~um)
+        except OSError:
+            pass
+        os.replace(self.tmp_path, self.path)
+        return self.path
+
+    def _discard(self) -> None:
+        self.closed = True
+        try:
+            self.tmp_path.unlink()
+        except FileNotFoundError:
+            pass
+
+    def abort(self) -> None:
+        """Stop ffmpeg and delete the temporary file; the destination is left untouched."""
+        if self.closed:
+            return
+        try:
+            self._gen.throw(SystemExit)  # imageio-ffmpeg kills ffmpeg on a BaseException
+        except BaseException:
+            pass
+        self._discard()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, et, ev, tb):
+        if et is None or issubclass(et, KeyboardInterrupt):
+            if not self.closed and self.frames:
+                self.close()
+            else:
+                self.abort()
+        else:
+            self.abort()
+        return False
+
+    def __del__(self):
+        try:
+            if not self.closed:
+                self.abort()
+        except Exception:
+            pass
+
+
+class PngSequenceWriter:
+    """PNG files: ``folder/frame_00000.png ...`` or numbered by a ``%d`` pattern."""
+
+    def __init__(self, target, width: int, height: int, *, start: int = 0):
+        target = str(target)
+        if _PATTERN.search(Path(target).name):
+            self.pattern = target
+        else:
+            self.pattern = str(Path(target) / "frame_%05d.png")
+        try:
+            self.pattern % 0
+        except (TypeError, ValueError):
+            raise RenderError(f"{target}: a PNG pattern needs exactly one %d field (frame_%04d.png)") from None
+        self.folder = Path(self.pattern % 0).parent
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RenderError(f"cannot create the folder {self.folder}: {e}") from None
+        self.width, self.height = int(width), int(height)
+        self.index = int(start)
+        self.frames = 0
+        self.written: list[Path] = []
+        self.closed = False
+        self.path = Path(self.pattern)
+
+    def write(self, frame: np.ndarray) -> None:
+        import imageio.v3 as iio
+        if self.closed:
+            raise RenderError(f"{self.pattern}: write() after close()/abort()")
+        a = _check_frame(frame, self.width, self.height)
+        dest = Path(self.pattern % self.index)
+        tmp = dest.with_name(f".{dest.name}.partial.png")
+        try:
+            with _hold_sigint():
+                iio.imwrite(tmp, a, extension=".png")
+                os.replace(tmp, dest)
+        except OSError as e:
+            raise RenderError(f"cannot write {dest}: {e}") from None
+        self.written.append(dest)
+        self.index += 1
+        self.frames += 1
+
+    def close(self) -> Path:
+        self.closed = True
+        return self.folder
+
+    def abort(self) -> None:
+        """Delete the frames this writer wrote."""
+        self.closed = True
+        for p in self.written:
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, et, ev, tb):
+        if et is None or issubclass(et, KeyboardInterrupt):
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+def output_kind(path) -> str:
+    """``"video"`` or ``"png"`` for an output path; :class:`RenderError` for anything else."""
+    p = str(path)
+    suffix = Path(p).suffix.lower()
+    if _PATTERN.search(Path(p).name):
+        if suffix in IMAGE_EXTS:
+            return "png"
+        raise RenderError(f"{p}: numbered frames must be PNG (e.g. out/frame_%04d.png)")
+    if p.endswith(("/", os.sep)) or Path(p).is_dir() or suffix == "":
+        return "png"
+    if suffix in VIDEO_EXTS:
+        return "video"
+    if suffix in IMAGE_EXTS:
+        raise RenderError(f"{p}: for PNG frames give a folder (out/) or a numbered pattern (out/frame_%04d.png)")
+    raise RenderError(f"{p}: unknown output type {suffix!r}; use a video ({', '.join(VIDEO_EXTS)}), "
+                      f"a folder for PNG frames (out/), or a pattern like out/frame_%04d.png")
+
+
+def open_output(path, width: int, height: int, fps: float = 30, *, crf: int = 18, preset: str = "medium"):
+    """The writer for ``path`` (see the module docstring). Use as a context manager or call
+    ``write(frame)`` then ``close()`` (or ``abort()``)."""
+    if output_kind(path) == "video":
+        return VideoWriter(path, width, height, fps, crf=crf, preset=preset)
+    return PngSequenceWriter(path, width, height)

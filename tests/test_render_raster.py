@@ -1,0 +1,223 @@
+"""The software renderer: orientation, depth, meshes, lines, transparency, robustness."""
+import numpy as np
+import pytest
+
+from isoflow import Stage
+from isoflow.errors import RenderError
+from isoflow.render import Camera, DrawList, RenderSettings, Renderer
+
+W, H = 160, 120
+BG = (0.0, 0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return Renderer(W, H)
+
+
+def settings(**kw):
+    kw.setdefault("shader", "constant")
+    return RenderSettings(width=W, height=H, background=BG, ambient=1.0, specular=0.0, **kw)
+
+
+def swarm(points, colors, size=0.05, name="p"):
+    st = Stage()
+    s = st.swarm(name, max(1, len(points)), space=None)
+    s.add_points(np.asarray(points, np.float64), color=np.asarray(colors, np.float64), size=size)
+    return s
+
+
+def front_camera(**kw):
+    return Camera(position=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), **kw)
+
+
+def lit_pixels(img):
+    return np.argwhere(img.sum(axis=2) > 0)
+
+
+def quad(z, half=1.0):
+    v = np.array([[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]], np.float32)
+    return v, np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+
+
+def test_image_shapes(renderer):
+    renderer.render(DrawList(background=(1.0, 0.0, 0.0)), front_camera(), settings())
+    img = renderer.to_numpy()
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8
+    assert (img == [255, 0, 0]).all()
+    assert renderer.image.shape == (W, H)
+
+
+def test_upper_left_particle_shows_upper_left(renderer):
+    cam = front_camera()
+    p = [-1.2, 0.8, 0.0]
+    dl = DrawList()
+    dl.particles(swarm([p], [(1.0, 0.0, 0.0)], size=0.08))
+    renderer.render(dl, cam, settings())
+    img = renderer.to_numpy()
+    px = lit_pixels(img)
+    assert len(px) > 4
+    rows, cols = px[:, 0], px[:, 1]
+    assert rows.mean() < H / 2 and cols.mean() < W / 2
+    (x, y), = cam.project([p], W, H)[0]
+    assert abs(cols.mean() + 0.5 - x) < 0.75 and abs(rows.mean() + 0.5 - y) < 0.75
+    assert (img[px[:, 0], px[:, 1], 0] > 0).all() and (img[..., 1:] == 0).all()
+
+
+def test_pixel_exact_placement(renderer):
+    # orthographic, 1 world unit per pixel: world (x, y) lands at column 80 + x, row 60 - y
+    cam = front_camera(projection="orthographic", ortho_size=float(H))
+    pts = [(-70.5, 50.5, 0.0), (79.5, -59.5, 0.0), (0.5, 0.5, 0.0)]
+    dl = DrawList()
+    dl.particles(swarm(pts, [(1, 1, 1)] * 3, size=0.1))     # under a pixel: exactly its centre pixel
+    renderer.render(dl, cam, settings())
+    got = {tuple(p) for p in lit_pixels(renderer.to_numpy())}
+    assert got == {(9, 9), (119, 159), (59, 80)}
+
+
+def test_nearer_particle_occludes_farther(renderer):
+    cam = front_camera()
+    red, blue = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    for order in (0, 1):
+        pts, cols = [(0, 0, 1.0), (0.25, 0, 0.0)], [red, blue]       # red is nearer
+        if order:
+            pts, cols = pts[::-1], cols[::-1]
+        dl = DrawList()
+        dl.particles(swarm(pts, cols, size=0.3))
+        renderer.render(dl, cam, settings())
+        img = renderer.to_numpy()
+        assert tuple(img[H // 2, W // 2]) == (255, 0, 0)
+        assert (img[..., 2] > 0).any()     # the far one still peeks out around the near one
+
+
+def test_mesh_occludes_particle_behind_it(renderer):
+    cam = front_camera()
+    v, f = quad(0.0, 0.5)
+    for z, want in ((-1.0, "mesh"), (1.0, "particle")):
+        dl = DrawList()
+        dl.particles(swarm([(0, 0, z)], [(1.0, 0.0, 0.0)], size=0.2))
+        dl.mesh(v, f, color=(0.0, 1.0, 0.0))
+        renderer.render(dl, cam, settings())
+        c = tuple(renderer.to_numpy()[H // 2, W // 2])
+        assert c == ((0, 255, 0) if want == "mesh" else (255, 0, 0))
+
+
+def test_particles_behind_camera_and_off_screen_are_skipped(renderer):
+    cam = front_camera()
+    pts = [(0, 0, 6.0), (0, 0, 4.999), (0, 0, 50.0), (1e6, 0, 0), (0, -1e6, 0), (3.0, 0, 4.0),
+           (0, 0, -5000.0)]
+    dl = DrawList()
+    dl.particles(swarm(pts, [(1, 1, 1)] * len(pts), size=0.5))
+    renderer.render(dl, cam, settings())
+    assert renderer.to_numpy().max() == 0
+    # a particle right at the camera would cover the screen; it is clipped, not drawn huge
+    cam2 = Camera(position=(0, 0, 5), target=(0, 0, 0), far=100.0)
+    dl = DrawList()
+    dl.particles(swarm([(0, 0, -200.0)], [(1, 1, 1)], size=0.5))   # beyond far
+    renderer.render(dl, cam2, settings())
+    assert renderer.to_numpy().max() == 0
+
+
+def test_mesh_clipped_at_near_plane(renderer):
+    # a floor running under and behind the camera still draws in front of it
+    cam = Camera(position=(0.0, 1.0, 0.0), target=(0.0, 0.5, -3.0), near=0.05)
+    v = np.array([[-50, 0, -50], [50, 0, -50], [50, 0, 50], [-50, 0, 50]], np.float32)
+    dl = DrawList()
+    dl.mesh(v, [[0, 1, 2], [0, 2, 3]], color=(1.0, 1.0, 1.0))
+    renderer.render(dl, cam, settings())
+    img = renderer.to_numpy()
+    assert img[-1].min() == 255 and img[0].max() == 0     # bottom rows floor, top rows sky
+
+
+def test_mesh_has_no_gaps_or_double_hits(renderer):
+    # two triangles sharing a diagonal: every covered pixel exactly once (top-left rule)
+    cam = front_camera(projection="orthographic", ortho_size=float(H))
+    v, f = quad(0.0, 30.0)
+    dl = DrawList()
+    dl.mesh(v, f, color=(1.0, 1.0, 1.0), mode="transparent", alpha=0.5)
+    renderer.render(dl, cam, settings())
+    img = renderer.to_numpy()
+    inside = img[30:90, 50:110]
+    assert (inside == inside[0, 0]).all() and inside[0, 0, 0] == 128
+    assert lit_pixels(img).shape[0] == 60 * 60
+
+
+def test_lines_and_wireframe(renderer):
+    cam = front_camera(projection="orthographic", ortho_size=float(H))
+    dl = DrawList()
+    dl.lines([(-60.0, 0.5, 0.0), (60.0, 0.5, 0.0)], color=(0, 1, 0), width=1)
+    renderer.render(dl, cam, settings())
+    px = lit_pixels(renderer.to_numpy())
+    assert set(px[:, 0]) == {59} and px[:, 1].min() >= 19 and px[:, 1].max() <= 141 and len(px) >= 119
+    # a line hidden behind a solid quad does not show; wireframe draws edges only
+    v, f = quad(0.0, 20.0)
+    dl = DrawList()
+    dl.mesh(v, f, color=(0, 0, 1))
+    dl.lines([(-10.0, 0.5, -5.0), (10.0, 0.5, -5.0)], color=(0, 1, 0), width=3)
+    renderer.render(dl, cam, settings())
+    assert renderer.to_numpy()[..., 1].max() == 0
+    dl = DrawList()
+    dl.mesh(v, f, color=(1, 1, 1), mode="wireframe")
+    renderer.render(dl, cam, settings())
+    img = renderer.to_numpy()
+    assert img[H // 2 + 10, W // 2 - 5].max() == 0 and img[39, 80].max() == 255   # inside empty, edge drawn
+
+
+def test_transparent_mesh_blends_over_particle(renderer):
+    cam = front_camera()
+    v, f = quad(2.0, 1.0)
+    dl = DrawList()
+    dl.particles(swarm([(0, 0, 0)], [(1.0, 0.0, 0.0)], size=0.3))
+    dl.mesh(v, f, color=(0.0, 0.0, 1.0), mode="transparent", alpha=0.25)
+    renderer.render(dl, cam, settings())
+    img = renderer.to_numpy()
+    r, g, b = (int(c) for c in img[H // 2, W // 2])
+    assert (r, b) == (191, 64) and g == 0
+    # transparent behind an opaque particle: no effect there
+    v2, _ = quad(-2.0, 1.0)
+    dl = DrawList()
+    dl.particles(swarm([(0, 0, 0)], [(1.0, 0.0, 0.0)], size=0.3))
+    dl.mesh(v2, f, color=(0.0, 0.0, 1.0), mode="transparent", alpha=0.25)
+    renderer.render(dl, cam, settings())
+    assert tuple(renderer.to_numpy()[H // 2, W // 2]) == (255, 0, 0)
+
+
+def test_lighting_shades_spheres():
+    r = Renderer(W, H)
+    cam = front_camera()
+    dl = DrawList()
+    dl.particles(swarm([(0, 0, 0)], [(1.0, 1.0, 1.0)], size=1.0))
+    s = RenderSettings(width=W, height=H, shader="constant", background=BG, light_dir=(0.0, 1.0, 0.0),
+                       ambient=0.2, specular=0.0)
+    r.render(dl, cam, s)
+    img = r.to_numpy().astype(int)
+    col = img[:, W // 2, 0]
+    lit = np.nonzero(col)[0]
+    top, bottom = col[lit[0] + 2], col[lit[-1] - 2]
+    assert top > bottom and bottom == pytest.approx(0.2 * 255, abs=2)   # lit from above, ambient below
+
+
+def test_many_particles_and_point_scale(renderer):
+    rng = np.random.default_rng(0)
+    n = 120_000
+    st = Stage()
+    s = st.swarm("many", n, space=None)
+    s.add_points(rng.uniform(-2, 2, (n, 3)), size=0.0)                # size 0: render.point_size
+    dl = DrawList()
+    dl.particles(s, color=(1.0, 1.0, 1.0))
+    renderer.render(dl, front_camera(), settings(point_size=0.01))
+    a = (renderer.to_numpy().sum(axis=2) > 0).mean()
+    renderer.render(dl, front_camera(), settings(point_size=0.01, point_scale=3.0))
+    b = (renderer.to_numpy().sum(axis=2) > 0).mean()
+    assert 0.05 < a < b
+
+
+def test_empty_swarm_and_unknown_item(renderer):
+    st = Stage()
+    s = st.swarm("empty", 10, space=None)
+    dl = DrawList()
+    dl.particles(s)
+    renderer.render(dl, front_camera(), settings())
+    assert renderer.to_numpy().max() == 0
+    with pytest.raises(RenderError):
+        dl.add("not drawable")
