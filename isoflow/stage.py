@@ -58,6 +58,7 @@ class Stage:
         self.last_substeps = 0     # substeps of the last frame
         self.last_dt = 0.0
         self._dirty = True
+        self.sketch = None         # the Sketch owning this stage, if any
         self._leftover = 0.0       # fixed steps: simulated time not yet stepped
         self._stats: dict[str, Any] = {}
         self._vmax: dict[str, float] = {}
@@ -97,7 +98,7 @@ class Stage:
         return self.swarms[name]
 
     def behaviors(self) -> Iterable:
-        for s in self.swarms.values():
+        for s in list(self.swarms.values()):
             yield from s.behaviors
 
     def find(self, path: str):
@@ -120,7 +121,7 @@ class Stage:
         return [s for s in self.swarms.values() if not s.static]
 
     def _update_radii(self) -> None:
-        for s in self.swarms.values():
+        for s in list(self.swarms.values()):
             if s.space is None:
                 continue
             for b in s.behaviors:
@@ -130,12 +131,12 @@ class Stage:
         self._update_radii()
         for sp in self.spaces.values():
             sp.bin()
-        for s in self.swarms.values():
+        for s in list(self.swarms.values()):
             if s.space is None and s.may_die:
                 _solo_space(s).bin()
 
     def _forces(self, dt: float) -> None:
-        for s in self.swarms.values():
+        for s in list(self.swarms.values()):
             for b in s.behaviors.active():
                 b.apply(dt)
 

@@ -32,10 +32,12 @@ looked up by the distance to the wall. Gravity is its own behavior
 """
 import math
 
+import numpy as np
 import taichi as ti
 
 from .. import backend
 from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
+from ..errors import ParamError
 from ..params import Param
 from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
@@ -47,7 +49,7 @@ ivec3 = ti.math.ivec3
 
 # -- the fluid's uniform block (see isoflow.uniforms) ------------------------------
 #: kernel constants of eqs. 13-15 at offset 0 (h, h2, poly6, spiky, visc, visc_lap)
-U_RHO0, U_STIFF, U_GAMMA, U_EOS, U_CLAMP, U_MU = 6, 7, 8, 9, 10, 11
+U_RHO0, U_STIFF, U_GAMMA, U_EOS, U_CLAMP, U_MU, U_GCORR = 6, 7, 8, 9, 10, 11, 12
 #: type-I boundary particles: eq. 7's D and r0, repulsion on, pressure mirrored, friction
 U_BD, U_BR0, U_BLJ, U_BMIRROR, U_BFRICTION = 16, 17, 18, 19, 20
 #: wall weights: table range and step, eq. 18 distance and switch, pressure term, friction
@@ -281,16 +283,17 @@ def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.te
                 ap += m * (pti + pb) * spiky_grad(d, rl, k)
                 av += (m / bp.rho0 * viscosity_lap(rl, k) * bp.friction) * (b3[VEL, j] - vi)
             if bp.lj and 0.0 < r2 < r02:
-                # eq. 7: D ((r0/r)^12 - (r0/r)^4) x_ij / r^2, as an acceleration
-                q2 = r02 / r2
+                # eq. 7: D ((r0/r)^12 - (r0/r)^4) x_ij / r^2, as an acceleration, with r >= r0/2
+                # (the force is capped there: an explicit step cannot resolve r^-13 any closer)
+                rc2 = ti.max(r2, 0.25 * r02)
+                q2 = r02 / rc2
                 q4 = q2 * q2
-                alj += bp.D * (q4 * q4 * q4 - q4) / r2 * d
+                alj += bp.D * (q4 * q4 * q4 - q4) / ti.sqrt(rc2 * r2) * d
     return ap, av, alj
 
 
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                inv_dt2: ti.f32,
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
@@ -325,9 +328,7 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
                 if wp.pgrad:
                     ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
                 av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
-                if wp.push and phi < wp.push_d:
-                    extra += (wp.push_d - phi) * inv_dt2 * nrm      # eq. 18
-        f3[ACC, i] += -ap + (fp.mu / rhoi) * av + extra
+        f3[ACC, i] += -u[U_GCORR] * ap + (fp.mu / rhoi) * av + extra
 
 
 _DUMMY: dict = {}
@@ -345,6 +346,29 @@ def dummies():
     return _DUMMY
 
 
+class FluidBoundary(Behavior):
+    """Base of boundary methods that take part in the fluid's two passes.
+
+    ``fluid_slots`` returns the arrays for the kernels' slots (``"bp"``: boundary
+    particles type I, ``"mp"``: mirror particles type II, ``"ww"``: wall weight
+    tables) and writes the method's values into the fluid's uniform block;
+    ``prepare`` runs before the density pass, ``after_density`` between the
+    passes, ``after_forces`` after them.
+    """
+
+    def fluid_slots(self, fluid: "Fluid", dt: float) -> dict:
+        return {}
+
+    def prepare(self, fluid: "Fluid", dt: float) -> None:
+        pass
+
+    def after_density(self, fluid: "Fluid") -> None:
+        pass
+
+    def after_forces(self, fluid: "Fluid", dt: float) -> None:
+        pass
+
+
 class Fluid(Behavior):
     """SPH fluid of Müller et al. 2003 (seed sections 2-3): density, pressure, viscosity."""
 
@@ -359,23 +383,21 @@ class Fluid(Behavior):
     gamma = Param(7.0, min=1.0, max=10.0, doc="exponent gamma of the Tait equation, eq. 10")
     viscosity = Param(3.5, min=0.0, max=1e9, doc="viscosity coefficient mu of eq. 11")
     normalize_density = Param(False, doc="Shepard-normalise the density (section 2.1)")
+    gradient_correction = Param(True, doc="scale grad W so the pressure gradient is exact on the rest lattice "
+                                          "(1/C, C = 0.947 at h = 2 spacings)")
     clamp_pressure = Param(True, doc="clamp negative pressure to 0 (no tensile clumping at free surfaces)")
 
     def __init__(self, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
-        self.boundaries: list = []
         self._rho = None
+        self._gkey = None
+        self._gfactor = 1.0
         self.uniforms = Uniforms(U_SIZE)
 
-    # -- boundaries plug in here -------------------------------------------
-    def add_boundary(self, boundary) -> None:
-        """Called by boundary behaviors to take part in the density and force sums."""
-        if boundary not in self.boundaries:
-            self.boundaries.append(boundary)
-
-    def remove_boundary(self, boundary) -> None:
-        if boundary in self.boundaries:
-            self.boundaries.remove(boundary)
+    @property
+    def boundaries(self) -> list:
+        """The enabled boundary behaviors of this swarm: they take part in both passes."""
+        return [b for b in self.swarm.behaviors.active() if isinstance(b, FluidBoundary)]
 
     # -- stepping ------------------------------------------------------------
     def radius(self):
@@ -399,20 +421,47 @@ class Fluid(Behavior):
             dt = min(dt, 0.125 * h * h / nu)  # Morris et al., seed section 4.1.4
         return dt
 
+    def gradient_factor(self) -> float:
+        """1/C with C = -(1/3) sum_j V_j r_ij . grad W_spiky over the rest lattice (1 when off).
+
+        The spiky gradient summed over a lattice of spacing s is not first-order
+        consistent: a linear pressure field's SPH gradient is C times too small
+        (C = 0.947 at h = 2 s, 0.954 at 2.5 s, 0.991 at 2.8 s), so a settled column
+        would carry 1/C too much pressure (the "particle inconsistency" of seed
+        section 2.1.2). One constant factor restores consistency on the lattice
+        and keeps the pair forces antisymmetric (momentum is still conserved).
+        The spacing is estimated as (m / rho0)^(1/3) of the swarm's median agent.
+        """
+        if not self.gradient_correction or self.swarm is None or self.swarm.n == 0:
+            return 1.0
+        m = float(np.median(self.swarm.get("mass")))
+        key = (round(self.smoothing, 12), round(m, 15), round(self.rest_density, 9))
+        if key != self._gkey:
+            s = (m / self.rest_density) ** (1.0 / 3.0)
+            c = lattice_gradient_consistency(s, self.smoothing)
+            self._gfactor = 1.0 / c if c > 0.5 else 1.0
+            self._gkey = key
+        return self._gfactor
+
     def _write_uniforms(self) -> None:
         u = self.uniforms
         u.set(0, coefficient_values(self.smoothing))
         u.set(U_RHO0, [self.rest_density, self.stiffness, self.gamma, 0 if self.eos == "linear" else 1,
-                       int(self.clamp_pressure), self.viscosity])
+                       int(self.clamp_pressure), self.viscosity, self.gradient_factor()])
 
-    def _slots(self, dt: float) -> dict:
+    def _slots(self, boundaries: list, dt: float) -> dict:
         """Arrays of the boundary methods taking part (each writes its uniforms too)."""
         d = dummies()
         slots = {"bp": (False, d["f3"], d["f1"], d["cs"]),
                  "mp": (False, d["f3"], d["f1"], d["cs"]),
                  "ww": (False, d["sdf"], d["zt"])}
-        for b in self.boundaries:
-            slots.update(b.fluid_slots(self, dt))
+        for b in boundaries:
+            got = b.fluid_slots(self, dt)
+            clash = set(got) & {k for k, v in slots.items() if v[0]}
+            if clash:
+                raise ParamError(f"swarm {self.swarm.name!r}: two boundary behaviors use the same "
+                                 f"slot ({', '.join(clash)}); keep one of each method")
+            slots.update(got)
         return slots
 
     def apply(self, dt: float) -> None:
@@ -422,10 +471,11 @@ class Fluid(Behavior):
             raise RuntimeError(f"fluid {self.param_prefix!r}: its swarm is in no space")
         if s.n == 0:
             return
-        for b in self.boundaries:
+        boundaries = self.boundaries
+        for b in boundaries:
             b.prepare(self, dt)
         self._write_uniforms()
-        sl = self._slots(dt)
+        sl = self._slots(boundaries, dt)
         u = self.uniforms.sync()
         bp, mp, ww = sl["bp"], sl["mp"], sl["ww"]
         cs = sp.cell_start(s)
@@ -437,10 +487,10 @@ class Fluid(Behavior):
         _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, shepard, out, *bp, *mp, *ww)
         if shepard:
             _store_density(s.f1, s.n, u, self._rho)
-        for b in self.boundaries:
+        for b in boundaries:
             b.after_density(self)
-        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, 1.0 / (dt * dt), *bp, *mp, *ww)
-        for b in self.boundaries:
+        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, *bp, *mp, *ww)
+        for b in boundaries:
             b.after_forces(self, dt)
 
 
@@ -456,6 +506,18 @@ def lattice_density(spacing: float, h: float, mass: float) -> float:
                 if r2 < h * h:
                     tot += c * (h * h - r2) ** 3
     return mass * tot
+
+
+def lattice_gradient_consistency(spacing: float, h: float) -> float:
+    """C = -(1/3) sum_j V r_j dW_spiky/dr over a cubic lattice, with V = 1 / sum_j W_poly6."""
+    m = int(math.ceil(h / spacing))
+    ax = spacing * np.arange(-m, m + 1)
+    g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(g, axis=1)
+    inside = r < h
+    w = np.where(inside, 315.0 / (64.0 * math.pi * h ** 9) * (h * h - r * r) ** 3, 0.0)
+    dw = np.where(inside & (r > 0), -45.0 / (math.pi * h ** 6) * (h - r) ** 2, 0.0)
+    return float(-(r * dw).sum() / (3.0 * w.sum()))
 
 
 def block_mass(rest_density: float, spacing: float, h: float) -> float:

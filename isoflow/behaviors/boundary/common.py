@@ -1,0 +1,46 @@
+"""Helpers shared by the boundary methods."""
+import numpy as np
+import taichi as ti
+
+from ...errors import GeometryError
+
+
+def as_boundaries(obj):
+    """A Boundaries from a shape, a list of shapes (containers), a Boundaries, or None."""
+    if obj is None:
+        return None
+    from .geometry import Boundaries
+    if isinstance(obj, Boundaries):
+        return obj
+    if isinstance(obj, (list, tuple)):
+        return Boundaries(containers=list(obj))
+    if hasattr(obj, "distance"):
+        return Boundaries(containers=[obj])
+    raise GeometryError(f"{obj!r} is not a shape or Boundaries")
+
+
+def fluid_of(swarm):
+    """The Fluid behavior of ``swarm`` (None if it has none)."""
+    from ..fluid import Fluid
+    if swarm is None:
+        return None
+    for b in swarm.behaviors:
+        if isinstance(b, Fluid):
+            return b
+    return None
+
+
+def fluid_spacing(fluid) -> float:
+    """The lattice spacing of a fluid's agents, estimated as (m / rho0)^(1/3)."""
+    s = fluid.swarm
+    if s.n == 0:
+        return 0.5 * fluid.smoothing
+    m = float(np.median(s.get("mass")))
+    return (m / fluid.rest_density) ** (1.0 / 3.0)
+
+
+def upload_sdf(grid):
+    arr = np.ascontiguousarray(grid.phi, dtype=np.float32)
+    nd = ti.ndarray(ti.f32, arr.shape)
+    nd.from_numpy(arr)
+    return nd

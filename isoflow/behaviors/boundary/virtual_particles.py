@@ -1,0 +1,145 @@
+"""Virtual particles of type I (seed section 2.1.3, eq. 7).
+
+Fixed particles sampled on the boundary surface (trimesh for meshes) form a
+static swarm in the fluid's space. They take part in the fluid's sums:
+
+* density: ``rho_i += sum_b m_b W_poly6``. The seed: "in order to correctly
+  calculate the density of the real particles at the boundary, several layers
+  of virtual particles type I have to be initialized". The layers continue the
+  fluid's lattice behind the wall: ``ceil(h / s)`` layers at depths ``s/2,
+  3s/2, ...`` (a fluid lattice rests with its first layer ``s/2`` in front of
+  the wall), each agent with the volume of a fluid agent, ``m_b = m_fluid
+  (s_b / s)^3`` for a boundary spacing ``s_b``. A fluid lattice resting on a
+  flat wall then sees a complete kernel sum: its first layer has the rest
+  density instead of about half of it. (A single sheet normalised by Akinci et
+  al.'s volume ``1 / sum_b W`` was tried first: it over-counts the wall,
+  1.77 rho0 in the box's corners, and the Tait pressure exploded);
+* pressure: the symmetric eq. 8 with the agent's own pressure mirrored onto the
+  boundary particle (``pressure = "mirror"``), or with zero wall pressure;
+* viscosity: eq. 11 with the wall at rest, scaled by ``friction``: the wall
+  drags the fluid and takes energy out of it, which is what stops the seed's
+  drops from bouncing on the jar's floor for ever (section 5.1.1);
+* the repulsion of eq. 7, of Lennard-Jones form with exponents 12 and 4::
+
+      f_ij = D ((r0 / r)^12 - (r0 / r)^4) x_ij / r^2   for r <= r0,
+
+  as an acceleration, with ``D = max(repulsion * c^2, |v|max^2)``: the seed
+  takes D "of the same scale as the square of the largest velocity" and its
+  behavior kept the agents' maximal velocity for it (section 4.1.3); here
+  |v|max is the swarm's, measured every step, and c the fluid's sound speed
+  gives a floor. An agent coming in at |v| then stops at r ~ 0.85 r0: the
+  barrier D (r0/r)^10 / 10 exceeds |v|^2 / 2. The force is capped at
+  r = r0 / 2 (explicit steps cannot resolve r^-13 closer than that), and
+  ``r0`` a fraction of
+  the fluid's spacing (the seed: "close to the initial particle spacing"; the
+  default, one spacing, is how far a resting fluid lattice's first layer is
+  from the first boundary layer, so the repulsion is zero at rest and only
+  acts on agents pressing closer).
+
+Limits: the seed's leaks came from steps longer than the cut-off (section 5.1.1);
+here the adaptive step keeps every move below ``cfl * r0 / 4`` (a length scale
+of the step) and below ``cfl * sqrt(r0 / (4 |a|max))``, so the repulsion is
+always felt and resolved; fast agents near walls make the steps short. A boundary sampled coarser than ``r0`` has gaps: keep ``spacing``
+at or below the fluid spacing.
+"""
+import math
+
+import numpy as np
+
+from ...errors import GeometryError
+from ...params import Param
+from ..fluid import Fluid, FluidBoundary, U_BD
+from .common import as_boundaries, fluid_of, fluid_spacing
+
+
+class VirtualParticles(FluidBoundary):
+    """Boundary particles of type I with the repulsion of eq. 7 (seed section 2.1.3)."""
+
+    default_name = "walls"
+    reads = ("pos", "vel", "density", "pressure")
+    writes = ("density", "acc")
+
+    spacing = Param(0.0, min=0.0, max=1e3, doc="distance between boundary particles; 0: the fluid spacing")
+    layers = Param(0, min=0, max=8, doc="layers of boundary particles behind the surface; 0: ceil(h / spacing)")
+    repulsion = Param(0.01, min=0.0, max=100.0,
+                      doc="least D of eq. 7 as a fraction of c^2 (c: sound speed); D >= |v|max^2 always")
+    cutoff = Param(1.0, min=0.05, max=10.0,
+                   doc="r0 of eq. 7 in fluid spacings (a resting fluid is one spacing from the boundary agents)")
+    pressure = Param("mirror", choices=("mirror", "zero"),
+                     doc="boundary particles carry the agent's pressure (mirror) or none (zero)")
+    friction = Param(1.0, min=0.0, max=100.0, doc="scale of the wall's viscous drag (eq. 11 with v_b = 0)")
+
+    def __init__(self, geometry=None, name=None, enabled=True, **params):
+        super().__init__(name, enabled, **params)
+        self.geometry = as_boundaries(geometry)
+        self.particles = None       # the static boundary swarm
+        self._built_for = None
+
+    def _geometry(self):
+        if self.geometry is not None:
+            return self.geometry
+        sk = getattr(self.stage, "sketch", None)
+        if sk is not None and sk._boundaries:
+            return sk.boundaries()
+        raise GeometryError(f"{self.param_prefix}: no geometry: give VirtualParticles(container) or add "
+                            f"containers to the sketch with self.container(...)")
+
+    def boundary_spacing(self, fluid: Fluid) -> float:
+        return self.spacing if self.spacing > 0 else fluid_spacing(fluid)
+
+    def layer_count(self, fluid: Fluid) -> int:
+        if self.layers > 0:
+            return self.layers
+        return max(1, math.ceil(fluid.smoothing / self.boundary_spacing(fluid) - 0.05))
+
+    def length_scale(self):
+        f = fluid_of(self.swarm)
+        if f is None or self.swarm.n == 0:
+            return None
+        return 0.25 * self.cutoff * fluid_spacing(f)
+
+    def _build(self, fluid: Fluid) -> None:
+        s = self.boundary_spacing(fluid)
+        sf = fluid_spacing(fluid)
+        layers = self.layer_count(fluid)
+        m_fluid = float(np.median(self.swarm.get("mass"))) if self.swarm.n else fluid.rest_density * sf ** 3
+        key = (round(s, 9), layers, round(m_fluid, 12))
+        if key == self._built_for:
+            return
+        geo = self._geometry()
+        pts, _ = geo.sample_surface(s, layers=layers, offset=0.5 * s)   # at s/2, 3s/2, ... behind the wall
+        if len(pts) == 0:
+            raise GeometryError(f"{self.param_prefix}: the boundary surface gave no particles at spacing {s:g}")
+        st, sp = self.stage, self.swarm.space
+        name = f"{self.swarm.name}_{self.name}"
+        if self.particles is not None:
+            st.swarms.pop(self.particles.name, None)
+            sp.remove(self.particles)
+        if name in st.swarms:
+            st.swarms.pop(name)
+        self.particles = st.swarm(name, len(pts), space=sp, static=True, color=(0.6, 0.6, 0.65), size=0.5 * s)
+        self.particles.add_points(pts, mass=m_fluid * (s / sf) ** 3)
+        if sp.bounds is None:
+            lo, hi = geo.bounds()
+            m = 2.0 * fluid.smoothing
+            sp.set_bounds(np.asarray(lo) - m, np.asarray(hi) + m)
+        sp.bin()
+        self._built_for = key
+
+    def prepare(self, fluid: Fluid, dt: float) -> None:
+        self._build(fluid)
+
+    def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
+        b = self.particles
+        D = max(self.repulsion * fluid.sound_speed() ** 2, self.stage.vmax(self.swarm.name) ** 2)
+        fluid.uniforms.set(U_BD, [D, self.cutoff * fluid_spacing(fluid), 1,
+                                  int(self.pressure == "mirror"), self.friction])
+        return {"bp": (True, b.f3, b.f1, b.space.cell_start(b))}
+
+    def detach(self) -> None:
+        if self.particles is not None and self.stage is not None:
+            self.stage.swarms.pop(self.particles.name, None)
+            if self.particles.space is not None:
+                self.particles.space.remove(self.particles)
+            self.particles = None
+        super().detach()
