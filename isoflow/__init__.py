@@ -11,10 +11,11 @@ from .errors import (GeometryError, IsoflowError, ParamError, PresetError, Rende
 from .params import Param
 from .space import GridSpace
 from .stage import Stage
+from .sketch import Sketch
 from .swarm import Swarm
 from . import behaviors
 
 __version__ = "0.1.0"
 
-__all__ = ["init", "Param", "Stage", "Swarm", "GridSpace", "behaviors", "IsoflowError", "ParamError",
+__all__ = ["init", "Param", "Sketch", "Stage", "Swarm", "GridSpace", "behaviors", "IsoflowError", "ParamError",
            "PresetError", "SketchError", "GeometryError", "RenderError", "SimulationBlowUp"]

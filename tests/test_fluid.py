@@ -157,7 +157,8 @@ def test_density_pressure_and_accelerations_equal_the_seed_equations(eos):
     st = Stage()
     f = st.swarm("fluid", n)
     f.add_points(x, v, mass=m)
-    f.behave(Fluid(smoothing=h, rest_density=rho0, eos=eos, stiffness=k, viscosity=mu, clamp_pressure=False))
+    f.behave(Fluid(smoothing=h, rest_density=rho0, eos=eos, stiffness=k, viscosity=mu, clamp_pressure=False,
+                   gradient_correction=False))
     st.prime()
     ids = f.get("id")
     X, V, M = x[ids], v[ids], m[ids]

@@ -1,0 +1,247 @@
+"""The ``isoflow`` command: render, run, sketches, presets, preset save, params, shaders, bench.
+
+Exit codes: 0 success; 1 an error in the input or the set-up (the last line says
+what and where); 2 a usage error; 130 interrupted. Every failure ends with a
+one-line cause on the last line of stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import traceback
+from pathlib import Path
+
+from .errors import IsoflowError, PresetError
+
+EPILOG = "Key paths for --set: sketch params by name, render.*, camera.*, sim.*, shader.*, swarm.behavior.param"
+
+
+def _size(text: str):
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
+    p.add_argument("sketch", nargs="?" if sketch_optional else None, default=None,
+                   help="sketch name under sketches/ or a path (default: the preset's sketch, else two_drops)")
+    p.add_argument("--preset", "-p", help="preset name under presets/ or a path to a .toml file")
+    p.add_argument("--set", "-s", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter (repeatable), e.g. --set render.shader=velocity")
+    p.add_argument("--arch", default=None, help="Taichi backend: cpu (default), gpu, cuda, vulkan, metal, opengl")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="isoflow", description="Swarms and SPH fluids: sketches, presets, video.",
+                                 epilog=EPILOG)
+    ap.add_argument("--traceback", action="store_true", help="show Python tracebacks of errors")
+    sub = ap.add_subparsers(dest="verb", metavar="VERB")
+
+    r = sub.add_parser("render", help="render a sketch off-screen to MP4 or PNGs", epilog=EPILOG)
+    _common(r)
+    r.add_argument("-o", "--output", help="output .mp4, a folder, or a pattern like out/frame_%%04d.png "
+                                          "(default renders/<sketch>[_<preset>].mp4)")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--frames", type=int, help="number of frames")
+    g.add_argument("--seconds", type=float, help="length in seconds of video")
+    r.add_argument("--fps", type=int, help="frames per second")
+    r.add_argument("--size", type=_size, help="WIDTHxHEIGHT, e.g. 1280x720")
+    r.add_argument("--backend", choices=("ggui", "raster", "ggui-scene"),
+                   help="ggui: off-screen GGUI canvas; raster: no Vulkan needed; ggui-scene: GGUI's own 3D scene")
+    r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
+    r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+
+    w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
+                       epilog=EPILOG)
+    _common(w)
+    w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
+
+    sub.add_parser("sketches", help="list the sketches with their descriptions")
+    ps = sub.add_parser("presets", help="list the presets (of one sketch)")
+    ps.add_argument("sketch", nargs="?", help="only presets of this sketch")
+
+    pre = sub.add_parser("preset", help="preset tools")
+    presub = pre.add_subparsers(dest="preset_verb", metavar="ACTION")
+    sv = presub.add_parser("save", help="save a sketch's current parameters as a preset file", epilog=EPILOG)
+    _common(sv)
+    sv.add_argument("-o", "--output", required=True, help="the new preset file (.toml)")
+    sv.add_argument("--description", "-d", default="", help="one line saying what the preset shows")
+    sv.add_argument("--force", action="store_true", help="overwrite an existing file")
+
+    pa = sub.add_parser("params", help="list every parameter of a sketch: key path, value, valid values, doc")
+    _common(pa)
+
+    sub.add_parser("shaders", help="list the particle shaders")
+
+    b = sub.add_parser("bench", help="print speed and memory figures (see README)")
+    b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
+    b.add_argument("--only", action="append", default=[],
+                   help="run only these parts: sph, boundary, render, memory, flock, tap, startup, scaling")
+    b.add_argument("--quick", action="store_true", help="smaller sizes and fewer steps")
+    b.add_argument("--reference", action="store_true",
+                   help="also run ../shared/bench/splishsplash_dambreak.sh for the SPlisHSPlasH ratio")
+
+    sub.add_parser("doctor", help="check Taichi, Vulkan (GGUI), a display and ffmpeg")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if not args.verb:
+        ap.print_help()
+        return 2
+    try:
+        return _dispatch(args, ap)
+    except KeyboardInterrupt:
+        print("isoflow: interrupted", file=sys.stderr)
+        return 130
+    except IsoflowError as e:
+        if args.traceback:
+            traceback.print_exc()
+        print(f"isoflow: error: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:  # a bug: show where, then the one-line cause
+        traceback.print_exc()
+        print(f"isoflow: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+
+
+def _init(args) -> None:
+    from . import backend
+    backend.init(getattr(args, "arch", None), seed=getattr(args, "seed", 0))
+
+
+def _overrides(args) -> dict:
+    o = {}
+    if getattr(args, "fps", None):
+        o["render.fps"] = args.fps
+    if getattr(args, "size", None):
+        o["render.width"], o["render.height"] = args.size
+    if getattr(args, "frames", None):
+        o["render.frames"] = args.frames
+    if getattr(args, "seconds", None):
+        o["render.seconds"] = args.seconds
+        o["render.frames"] = 0
+    if getattr(args, "backend", None):
+        o["render.backend"] = args.backend
+    return o
+
+
+def _runner(args):
+    from .runner import Runner
+    return Runner(args.sketch, args.preset, args.sets, _overrides(args), seed=args.seed)
+
+
+def _dispatch(args, ap) -> int:
+    v = args.verb
+    if v == "render":
+        _init(args)
+        from .output import render_to_file
+        run = _runner(args)
+        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
+        if res.interrupted:
+            print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path}", file=sys.stderr)
+            return 130
+        print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
+        return 0
+    if v == "run":
+        _init(args)
+        from .live import run_live
+        run_live(_runner(args))
+        return 0
+    if v == "sketches":
+        from .runner import available, load_sketch_class
+        for name, path in available("sketches", ".py").items():
+            print(f"{name:24s} {_first_doc_line(path)}")
+        return 0
+    if v == "presets":
+        from . import presets as pr
+        from .runner import available
+        for name, path in available("presets", ".toml").items():
+            try:
+                p = pr.load(path)
+            except PresetError as e:
+                print(f"{name:28s} (broken: {e})")
+                continue
+            if args.sketch and p.sketch != args.sketch:
+                continue
+            print(f"{name:28s} [{p.sketch or '?'}] {p.description}")
+        return 0
+    if v == "preset":
+        if args.preset_verb != "save":
+            ap.parse_args(["preset", "--help"])
+            return 2
+        _init(args)
+        from . import presets as pr
+        run = _runner(args)
+        path = pr.save(run.snapshot(args.description), args.output, overwrite=args.force)
+        print(f"wrote {path}")
+        return 0
+    if v == "params":
+        _init(args)
+        run = _runner(args)
+        _print_params(run.sketch)
+        return 0
+    if v == "shaders":
+        from .render import shading
+        for name, desc in shading.shader_descriptions().items():
+            print(f"{name:16s} {desc}")
+        return 0
+    if v == "bench":
+        from . import bench
+        return bench.main(args)
+    if v == "doctor":
+        return _doctor()
+    ap.print_help()
+    return 2
+
+
+def _first_doc_line(path: Path) -> str:
+    import ast
+    try:
+        doc = ast.get_docstring(ast.parse(Path(path).read_text()))
+    except (SyntaxError, OSError) as e:
+        return f"(cannot read: {e})"
+    return (doc or "").strip().splitlines()[0] if doc else ""
+
+
+def _print_params(sketch) -> None:
+    from . import presets as pr
+    for phase in ("before", "after"):
+        for key, (owner, name, p) in sorted(pr.targets(sketch, phase).items()):
+            val = owner._values[name]
+            print(f"{key:36s} = {_fmt(val):18s} {p.describe():34s} {p.doc}")
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return repr(v) if isinstance(v, str) else str(v)
+
+
+def _doctor() -> int:
+    import shutil
+    ok = True
+    from . import backend
+    backend.init()
+    print(f"taichi backend: {backend.arch_name()}")
+    from .render import ggui
+    msg = ggui.vulkan_problem()
+    print(f"vulkan (GGUI): {'ok' if msg is None else msg}")
+    ok &= msg is None
+    disp = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    print(f"display (isoflow run): {disp or 'none (render works headless; run needs a display)'}")
+    import imageio_ffmpeg
+    print(f"ffmpeg: {imageio_ffmpeg.get_ffmpeg_exe()}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

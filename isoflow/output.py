@@ -1,0 +1,40 @@
+"""``isoflow render``: a built sketch to an MP4 or a PNG sequence, off-screen.
+
+Frame ``i`` shows the state after ``i`` frames of simulation: frame 0 is what
+``setup()`` built. The rendering itself (backends, writers, Ctrl-C handling,
+temporary files) lives in :func:`isoflow.render.render_frames`.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .errors import RenderError
+
+
+def default_output(runner) -> Path:
+    name = runner.name + (f"_{runner.preset.name}" if runner.preset is not None else "")
+    return Path("renders") / f"{name}.mp4"
+
+
+def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None):
+    """Render every frame of ``runner``'s sketch to ``output``; returns the written path."""
+    from .render import render_frames
+    sk = runner.sketch
+    out = Path(output) if output else default_output(runner)
+
+    def draw(i: int):
+        if i:
+            runner.advance()
+        return runner.draw(i)
+
+    result = render_frames(out, draw, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
+                           export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True)
+    if result.note:
+        print(f"note: {result.note}", file=sys.stderr)
+    if result.path is None:
+        raise RenderError(f"{out}: no frame was rendered, nothing written")
+    if result.interrupted:
+        print(f"interrupted after {result.frames} frames: {result.path} is a valid, shorter video",
+              file=sys.stderr)
+    return result

@@ -1,0 +1,244 @@
+"""Preset files: TOML (read with ``tomllib``), one file per preset, under ``presets/``.
+
+A preset names its sketch and sets parameter values by key path. Top-level
+keys (before any table) are the sketch's own parameters; tables hold the rest::
+
+    sketch = "two_drops"            # a sketch name under sketches/, or a path
+    description = "Standard pressure: the drops splash (seed figure 5)."
+    stiffness = 0.1013              # a sketch Param
+
+    [render]                        # render.*: size, fps, length, shader, ...
+    width = 640
+    shader = "velocity"
+
+    [camera]
+    position = [3.0, 2.0, 6.0]
+
+    [sim]                           # sim.*: integrator, time step, speed
+    speed = 3.0
+
+    [shader]                        # the current shader's uniforms
+    vmax = 0.5
+
+    [fluid.fluid]                   # <swarm>.<behavior>: a behavior's Params
+    viscosity = 1.5
+
+Precedence: ``--set key=value`` over the preset file over the sketch's
+``defaults`` over each Param's default. Every value is validated; an unknown
+key names the file, the key path and the closest valid names; a wrong type or
+an out-of-range value names the key, the value and what is valid. A preset is
+data: it never runs code.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from .errors import ParamError, PresetError
+from .params import Param, did_you_mean
+
+META = ("sketch", "description")
+NAMESPACES = ("render", "camera", "sim", "shader")
+
+
+@dataclass
+class Preset:
+    """A parsed preset: flat key paths to values, with where they came from."""
+
+    path: Path | None
+    sketch: str | None = None
+    description: str = ""
+    values: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.path.stem if self.path else ""
+
+
+def _flatten(d: dict, prefix: str, out: dict, where: str) -> None:
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            if not v:
+                raise PresetError(f"{where}: table [{key}] is empty")
+            _flatten(v, key, out, where)
+        else:
+            if isinstance(v, list):
+                v = tuple(v)
+            out[key] = v
+
+
+def load(path: str | os.PathLike) -> Preset:
+    """Read and flatten a preset file (syntax errors name the file and line)."""
+    p = Path(path)
+    if not p.is_file():
+        raise PresetError(f"{p}: no such preset file")
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise PresetError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError:
+        raise PresetError(f"{p}: not a text file (TOML must be UTF-8)") from None
+    flat: dict[str, Any] = {}
+    _flatten(data, "", flat, str(p))
+    sketch = flat.pop("sketch", None)
+    if sketch is not None and not isinstance(sketch, str):
+        raise PresetError(f"{p}: sketch = {sketch!r} must be a string (a sketch name or path)")
+    desc = flat.pop("description", "")
+    if not isinstance(desc, str):
+        raise PresetError(f"{p}: description must be a string")
+    return Preset(p, sketch, desc, flat)
+
+
+def parse_sets(items: Iterable[str]) -> dict[str, str]:
+    """``["a.b=1", ...]`` to ``{"a.b": "1"}`` (values stay text: the target Param parses them)."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise PresetError(f"--set {item!r}: expected key=value (e.g. --set render.shader=velocity)")
+        k, v = item.split("=", 1)
+        k = k.strip()
+        if not k:
+            raise PresetError(f"--set {item!r}: the key is empty")
+        out[k] = v
+    return out
+
+
+class Source:
+    """Values from one place (a preset file, --set, a sketch's defaults), applied in order."""
+
+    def __init__(self, name: str, values: dict[str, Any], text: bool = False):
+        self.name = name          # for messages: the file path, "--set", ...
+        self.values = dict(values)
+        self.text = text          # values are command-line text to parse
+        self.used: set[str] = set()
+
+
+def targets(sketch, phase: str) -> dict[str, tuple[Any, str, Param]]:
+    """Every settable key path of ``sketch`` for ``phase`` ('before' or 'after' setup)."""
+    out: dict[str, tuple[Any, str, Param]] = {}
+    if phase == "before":
+        for name, p in type(sketch).params().items():
+            out[name] = (sketch, name, p)
+        return out
+    for ns, owner in (("render", sketch.render), ("camera", sketch.camera), ("sim", sketch.stage.sim)):
+        for name, p in owner.params().items():
+            out[f"{ns}.{name}"] = (owner, name, p)
+    shader = shader_uniforms(sketch)
+    if shader is not None:
+        for name, p in shader.params().items():
+            out[f"shader.{name}"] = (shader, name, p)
+    for s in sketch.stage.swarms.values():
+        for b in s.behaviors:
+            for name, p in b.params().items():
+                out[f"{s.name}.{b.name}.{name}"] = (b, name, p)
+    return out
+
+
+def shader_uniforms(sketch):
+    """The uniform values of the sketch's current shader (a Parametrized)."""
+    return sketch.shader_values(sketch.render.shader)
+
+
+def all_keys(sketch) -> list[str]:
+    return sorted(set(targets(sketch, "before")) | set(targets(sketch, "after")))
+
+
+def apply(sketch, sources: list[Source], phase: str) -> None:
+    """Apply every source's values that belong to ``phase``, lowest precedence first."""
+    tg = targets(sketch, phase)
+    for src in sources:
+        for key, raw in src.values.items():
+            if phase == "before" and "." in key:
+                continue
+            if key not in tg:
+                if phase == "before":
+                    raise PresetError(f"{src.name}: unknown sketch parameter {key!r} of "
+                                      f"{type(sketch).__name__}; {did_you_mean(key, tg)}")
+                continue
+            owner, name, p = tg[key]
+            try:
+                value = p.parse(raw, key) if src.text else p.validate(raw, key)
+                owner.set_param(name, value)
+            except ParamError as e:
+                raise PresetError(f"{src.name}: {e}") from None
+            src.used.add(key)
+
+
+def check_known_early(sketch, sources: list[Source]) -> None:
+    """Before setup(): reject unknown render/camera/sim keys at once (behaviors come later)."""
+    owners = {"render": sketch.render, "camera": sketch.camera, "sim": sketch.stage.sim}
+    for src in sources:
+        for key, raw in src.values.items():
+            ns, _, rest = key.partition(".")
+            if ns in owners:
+                decl = owners[ns].params()
+                if rest not in decl:
+                    valid = [f"{ns}.{k}" for k in decl]
+                    raise PresetError(f"{src.name}: unknown key {key!r}; {did_you_mean(key, valid)}")
+                p = decl[rest]
+                try:
+                    p.parse(raw, key) if src.text else p.validate(raw, key)
+                except ParamError as e:
+                    raise PresetError(f"{src.name}: {e}") from None
+
+
+def check_all_used(sketch, sources: list[Source]) -> None:
+    """After setup(): every key of every source must have found its parameter."""
+    valid = all_keys(sketch)
+    for src in sources:
+        for key in src.values:
+            if key not in src.used:
+                raise PresetError(f"{src.name}: unknown key {key!r}; {did_you_mean(key, valid)}")
+
+
+# -- saving ---------------------------------------------------------------------
+def snapshot(sketch, sketch_ref: str, description: str = "") -> dict:
+    """The sketch's current parameters as a preset dict: every sketch Param, and every
+    other value that differs from its Param's default."""
+    import tomli_w  # noqa: F401  (checked here so a missing package fails before writing)
+    data: dict[str, Any] = {"sketch": sketch_ref}
+    if description:
+        data["description"] = description
+    for name, p in type(sketch).params().items():
+        data[name] = _toml_value(sketch._values[name])
+    for key, (owner, name, p) in sorted(targets(sketch, "after").items()):
+        v = owner._values[name]
+        if v == p.default:
+            continue
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = _toml_value(v)
+    return data
+
+
+def _toml_value(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+def save(data: dict, path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Write a preset atomically (temp file + rename); refuse to overwrite unless asked."""
+    import tomli_w
+    p = Path(path)
+    if p.suffix != ".toml":
+        raise PresetError(f"{p}: a preset file must end in .toml")
+    if p.exists() and not overwrite:
+        raise PresetError(f"{p}: exists already (use --force to overwrite)")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".toml.tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            tomli_w.dump(data, fh)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return p

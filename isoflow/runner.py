@@ -1,0 +1,209 @@
+"""Loading a sketch file with its preset and overrides, and producing frames.
+
+:class:`Runner` is shared by ``isoflow render`` (video), ``isoflow run`` (live
+window), ``isoflow preset save`` and the tests. Everything that can be checked
+is checked before the first frame: the sketch file loads, the preset parses,
+every key names a parameter, every value is valid.
+"""
+from __future__ import annotations
+
+import importlib.util
+import inspect
+import re
+import sys
+from pathlib import Path
+from typing import Any, Iterable
+
+from . import presets as pr
+from .errors import IsoflowError, PresetError, SketchError
+from .params import did_you_mean
+from .sketch import Sketch, function_sketch_class
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SKETCH = "two_drops"
+
+
+def search_dirs(kind: str) -> list[Path]:
+    """Where sketches/ or presets/ are looked up: the working directory, then the repo."""
+    out = [Path.cwd() / kind, ROOT / kind]
+    uniq = []
+    for p in out:
+        if p not in uniq:
+            uniq.append(p)
+    return uniq
+
+
+def available(kind: str, ext: str) -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for d in search_dirs(kind):
+        if d.is_dir():
+            for f in sorted(d.glob(f"*{ext}")):
+                if not f.name.startswith(("_", ".")):
+                    found.setdefault(f.stem, f)
+    return found
+
+
+def resolve_sketch(ref: str | None, relative_to: Path | None = None) -> Path:
+    """A sketch path from a name (``two_drops``) or a path (``sketches/two_drops.py``)."""
+    ref = ref or DEFAULT_SKETCH
+    cands = [Path(ref)]
+    if relative_to is not None:
+        cands.insert(0, relative_to / ref)
+    for c in cands:
+        if c.suffix == ".py" and c.is_file():
+            return c.resolve()
+    known = available("sketches", ".py")
+    name = Path(ref).stem if ref.endswith(".py") else ref
+    if name in known:
+        return known[name].resolve()
+    raise SketchError(f"sketch {ref!r} not found; {did_you_mean(name, known)}")
+
+
+def resolve_preset(ref: str) -> Path:
+    p = Path(ref)
+    if p.suffix == ".toml" and p.is_file():
+        return p.resolve()
+    known = available("presets", ".toml")
+    name = p.stem if p.suffix == ".toml" else ref
+    if name in known:
+        return known[name].resolve()
+    raise PresetError(f"preset {ref!r} not found; {did_you_mean(name, known)}")
+
+
+_MODULES: dict[str, int] = {}
+
+
+def load_sketch_class(path: Path) -> type:
+    """Import a sketch file (fresh each time, for reloading) and find its sketch."""
+    path = Path(path)
+    k = _MODULES.get(str(path), 0) + 1
+    _MODULES[str(path)] = k
+    modname = f"isoflow_sketch_{re.sub(r'[^0-9a-zA-Z_]', '_', path.stem)}_{k}"
+    spec = importlib.util.spec_from_file_location(modname, path)
+    if spec is None or spec.loader is None:
+        raise SketchError(f"{path}: cannot be imported as Python")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = module
+    try:
+        spec.loader.exec_module(module)
+    except IsoflowError:
+        raise
+    except Exception as e:
+        raise SketchError(f"{path}: failed to load: {_where(e, path)}") from e
+    classes = [c for c in vars(module).values()
+               if inspect.isclass(c) and issubclass(c, Sketch) and c.__module__ == modname]
+    if len(classes) == 1:
+        return classes[0]
+    if len(classes) > 1:
+        want = path.stem.replace("_", "").lower()
+        named = [c for c in classes if c.__name__.lower() == want]
+        if len(named) == 1:
+            return named[0]
+        raise SketchError(f"{path}: defines several sketches ({', '.join(c.__name__ for c in classes)}); "
+                          f"name one after the file or keep one per file")
+    if hasattr(module, "setup") or hasattr(module, "draw"):
+        return function_sketch_class(module, "".join(w.title() for w in path.stem.split("_")))
+    raise SketchError(f"{path}: no Sketch subclass and no setup()/draw() functions found")
+
+
+def _where(e: BaseException, path: Path) -> str:
+    import traceback
+    tb = traceback.extract_tb(e.__traceback__)
+    lines = [f for f in tb if Path(f.filename).resolve() == Path(path).resolve()]
+    loc = f" (line {lines[-1].lineno})" if lines else ""
+    return f"{type(e).__name__}: {e}{loc}"
+
+
+class Runner:
+    """A built sketch with its parameter sources.
+
+    Args:
+        sketch: a name or path (default: the preset's sketch, else ``two_drops``).
+        preset: a preset name or path, or None.
+        sets: ``key=value`` strings (``--set``).
+        overrides: key paths to values from command-line flags (``--fps``, ``--size``).
+        seed: random seed given to the sketch (``self.seed``, ``self.rng``).
+    """
+
+    def __init__(self, sketch: str | None = None, preset: str | None = None, sets: Iterable[str] = (),
+                 overrides: dict[str, Any] | None = None, seed: int = 0):
+        self.preset = pr.load(resolve_preset(preset)) if preset else None
+        if sketch is None and self.preset is not None and self.preset.sketch:
+            rel = self.preset.path.parent if self.preset.path else None
+            self.sketch_path = resolve_sketch(self.preset.sketch, relative_to=rel)
+        else:
+            self.sketch_path = resolve_sketch(sketch)
+        self.sets = pr.parse_sets(sets)
+        self.overrides = dict(overrides or {})
+        self.seed = seed
+        self.sketch: Sketch | None = None
+        self.build()
+
+    @property
+    def name(self) -> str:
+        return self.sketch_path.stem
+
+    def sources(self, cls: type) -> list[pr.Source]:
+        out = [pr.Source(f"{self.sketch_path}: defaults", getattr(cls, "defaults", {}) or {})]
+        if self.preset is not None:
+            out.append(pr.Source(str(self.preset.path), self.preset.values))
+        out.append(pr.Source("--set", self.sets, text=True))
+        out.append(pr.Source("command line", self.overrides))
+        return out
+
+    def build(self, cls: type | None = None) -> Sketch:
+        """(Re)load the sketch, apply values before setup(), run setup(), apply the rest."""
+        cls = cls or load_sketch_class(self.sketch_path)
+        srcs = self.sources(cls)
+        sk = cls(seed=self.seed)
+        sk.directory = self.sketch_path.parent
+        pr.apply(sk, srcs, "before")
+        pr.check_known_early(sk, srcs)
+        try:
+            sk.setup()
+        except IsoflowError:
+            raise
+        except Exception as e:
+            raise SketchError(f"{self.sketch_path}: setup() failed: {_where(e, self.sketch_path)}") from e
+        pr.apply(sk, srcs, "after")
+        pr.check_all_used(sk, srcs)
+        self.sketch = sk
+        return sk
+
+    def reload(self) -> Sketch:
+        """Re-read the sketch and preset files and rebuild (the live window's reload)."""
+        if self.preset is not None and self.preset.path is not None:
+            self.preset = pr.load(self.preset.path)
+        return self.build()
+
+    def watched_files(self) -> list[Path]:
+        files = [self.sketch_path]
+        if self.preset is not None and self.preset.path is not None:
+            files.append(self.preset.path)
+        return files
+
+    def frame_count(self) -> int:
+        r = self.sketch.render
+        return r.frames if r.frames > 0 else max(1, round(r.seconds * r.fps))
+
+    def draw(self, k: int):
+        """Run the sketch's draw() for frame ``k``; returns the frame's draw list."""
+        sk = self.sketch
+        sk.frame = k
+        sk.drawlist.clear()
+        try:
+            sk.draw(k)
+        except IsoflowError:
+            raise
+        except Exception as e:
+            raise SketchError(f"{self.sketch_path}: draw({k}) failed: {_where(e, self.sketch_path)}") from e
+        return sk.drawlist
+
+    def advance(self) -> None:
+        """Step the simulation by one frame of video time."""
+        self.sketch.stage.step(1.0 / self.sketch.render.fps)
+
+    def snapshot(self, description: str = "") -> dict:
+        ref = self.name if self.sketch_path.parent in [d.resolve() for d in search_dirs("sketches")] \
+            else str(self.sketch_path)
+        return pr.snapshot(self.sketch, ref, description)
