@@ -21,7 +21,7 @@ EPILOG = "Key paths for --set: sketch params by name, render.*, camera.*, sim.*,
 def _size(text: str):
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m:
-        raise argparse.ArgumentTypeError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT (e.g. 1280x720)")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -33,6 +33,13 @@ def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
                    help="override a parameter (repeatable), e.g. --set render.shader=velocity")
     p.add_argument("--arch", default=None, help="Taichi backend: cpu (default), gpu, cuda, vulkan, metal, opengl")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    _traceback_flag(p)
+
+
+def _traceback_flag(p: argparse.ArgumentParser) -> None:
+    # also accepted after the verb; SUPPRESS keeps a top-level --traceback from being reset
+    p.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
+                   help="show Python tracebacks of errors")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,22 +67,24 @@ def build_parser() -> argparse.ArgumentParser:
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
 
-    sub.add_parser("sketches", help="list the sketches with their descriptions")
+    _traceback_flag(sub.add_parser("sketches", help="list the sketches with their descriptions"))
     ps = sub.add_parser("presets", help="list the presets (of one sketch)")
     ps.add_argument("sketch", nargs="?", help="only presets of this sketch")
+    _traceback_flag(ps)
 
     pre = sub.add_parser("preset", help="preset tools")
     presub = pre.add_subparsers(dest="preset_verb", metavar="ACTION")
+    ap.preset_parser = pre
     sv = presub.add_parser("save", help="save a sketch's current parameters as a preset file", epilog=EPILOG)
     _common(sv)
-    sv.add_argument("-o", "--output", required=True, help="the new preset file (.toml)")
+    sv.add_argument("-o", "--output", help="the new preset file (.toml; default presets/<sketch>_<time>.toml)")
     sv.add_argument("--description", "-d", default="", help="one line saying what the preset shows")
     sv.add_argument("--force", action="store_true", help="overwrite an existing file")
 
     pa = sub.add_parser("params", help="list every parameter of a sketch: key path, value, valid values, doc")
     _common(pa)
 
-    sub.add_parser("shaders", help="list the particle shaders")
+    _traceback_flag(sub.add_parser("shaders", help="list the particle shaders"))
 
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
@@ -90,10 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command; returns the exit code (usage errors: 2, with argparse's message)."""
     ap = build_parser()
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as e:   # --help (0) or a usage error (2, message already printed)
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if not args.verb:
-        ap.print_help()
+        ap.print_help(sys.stderr)
+        print("isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+              "bench, doctor)", file=sys.stderr)
         return 2
     try:
         return _dispatch(args, ap)
@@ -101,14 +116,20 @@ def main(argv: list[str] | None = None) -> int:
         print("isoflow: interrupted", file=sys.stderr)
         return 130
     except IsoflowError as e:
-        if args.traceback:
+        if getattr(args, "traceback", False):
             traceback.print_exc()
-        print(f"isoflow: error: {e}", file=sys.stderr)
+        print(f"isoflow: error: {_one_line(str(e))}", file=sys.stderr)
         return 1
     except Exception as e:  # a bug: show where, then the one-line cause
         traceback.print_exc()
-        print(f"isoflow: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+        print(f"isoflow: internal error: {type(e).__name__}: {_one_line(str(e))}", file=sys.stderr)
         return 1
+
+
+def _one_line(text: str) -> str:
+    """A message on one line (the last line of stderr is the cause, whole)."""
+    parts = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
+    return "; ".join(parts) if parts else "(no message)"
 
 
 def _init(args) -> None:
@@ -118,13 +139,17 @@ def _init(args) -> None:
 
 def _overrides(args) -> dict:
     o = {}
-    if getattr(args, "fps", None):
+    if getattr(args, "fps", None) is not None:
         o["render.fps"] = args.fps
-    if getattr(args, "size", None):
+    if getattr(args, "size", None) is not None:
         o["render.width"], o["render.height"] = args.size
-    if getattr(args, "frames", None):
+    if getattr(args, "frames", None) is not None:
+        if args.frames < 1:
+            raise PresetError(f"--frames {args.frames}: give at least 1 frame")
         o["render.frames"] = args.frames
-    if getattr(args, "seconds", None):
+    if getattr(args, "seconds", None) is not None:
+        if not args.seconds > 0:
+            raise PresetError(f"--seconds {args.seconds:g}: give a length above 0")
         o["render.seconds"] = args.seconds
         o["render.frames"] = 0
     if getattr(args, "backend", None):
@@ -145,41 +170,57 @@ def _dispatch(args, ap) -> int:
         run = _runner(args)
         res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
         if res.interrupted:
-            print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path}", file=sys.stderr)
+            if res.path is None:
+                print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)
+            else:
+                from .render import output_kind
+                what = "a valid, shorter video" if output_kind(res.path) == "video" else "PNG frames"
+                print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path} ({what})",
+                      file=sys.stderr)
             return 130
         print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
         return 0
     if v == "run":
         _init(args)
         from .live import run_live
+        from .render.window import check_display
+        check_display()   # before building: say at once when no window can open
         run_live(_runner(args))
         return 0
     if v == "sketches":
-        from .runner import available, load_sketch_class
+        from .runner import available
         for name, path in available("sketches", ".py").items():
             print(f"{name:24s} {_first_doc_line(path)}")
         return 0
     if v == "presets":
         from . import presets as pr
-        from .runner import available
+        from .runner import available, resolve_sketch
+        want = resolve_sketch(args.sketch) if args.sketch else None
         for name, path in available("presets", ".toml").items():
             try:
                 p = pr.load(path)
             except PresetError as e:
-                print(f"{name:28s} (broken: {e})")
+                print(f"{name:28s} (broken: {_one_line(str(e))})")
                 continue
-            if args.sketch and p.sketch != args.sketch:
-                continue
+            if want is not None:
+                try:
+                    mine = resolve_sketch(p.sketch, relative_to=p.path.parent) if p.sketch else None
+                except IsoflowError:
+                    mine = None
+                if mine != want:
+                    continue
             print(f"{name:28s} [{p.sketch or '?'}] {p.description}")
         return 0
     if v == "preset":
         if args.preset_verb != "save":
-            ap.parse_args(["preset", "--help"])
+            ap.preset_parser.print_help(sys.stderr)
+            print("isoflow: error: preset: give an action (save)", file=sys.stderr)
             return 2
         _init(args)
         from . import presets as pr
         run = _runner(args)
-        path = pr.save(run.snapshot(args.description), args.output, overwrite=args.force)
+        out = args.output or pr.new_preset_path(run.name)
+        path = pr.save(run.snapshot(args.description), out, overwrite=args.force)
         print(f"wrote {path}")
         return 0
     if v == "params":
@@ -202,12 +243,19 @@ def _dispatch(args, ap) -> int:
 
 
 def _first_doc_line(path: Path) -> str:
+    """The module's docstring's first line, else its first class docstring's (no code runs)."""
     import ast
     try:
-        doc = ast.get_docstring(ast.parse(Path(path).read_text()))
-    except (SyntaxError, OSError) as e:
-        return f"(cannot read: {e})"
-    return (doc or "").strip().splitlines()[0] if doc else ""
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (SyntaxError, OSError, UnicodeDecodeError) as e:
+        return f"(cannot read: {_one_line(str(e))})"
+    doc = ast.get_docstring(tree)
+    if not doc:
+        for node in tree.body:
+            if isinstance(node, ast.ClassDef) and ast.get_docstring(node):
+                doc = ast.get_docstring(node)
+                break
+    return doc.strip().splitlines()[0] if doc and doc.strip() else ""
 
 
 def _print_params(sketch) -> None:
@@ -227,7 +275,6 @@ def _fmt(v) -> str:
 
 
 def _doctor() -> int:
-    import shutil
     ok = True
     from . import backend
     backend.init()

@@ -18,7 +18,13 @@ def default_output(runner) -> Path:
 
 
 def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None):
-    """Render every frame of ``runner``'s sketch to ``output``; returns the written path."""
+    """Render every frame of ``runner``'s sketch to ``output`` (default :func:`default_output`).
+
+    Returns the :class:`~isoflow.render.RenderResult`. Ctrl-C (KeyboardInterrupt, also one
+    raised by the sketch's draw()) stops early: the frames so far make a valid, shorter
+    video (``interrupted=True``), or, before the first frame, nothing is written
+    (``path=None``). Any other error leaves no output file and propagates.
+    """
     from .render import render_frames
     sk = runner.sketch
     out = Path(output) if output else default_output(runner)
@@ -32,9 +38,6 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
                            export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True)
     if result.note:
         print(f"note: {result.note}", file=sys.stderr)
-    if result.path is None:
+    if result.path is None and not result.interrupted:
         raise RenderError(f"{out}: no frame was rendered, nothing written")
-    if result.interrupted:
-        print(f"interrupted after {result.frames} frames: {result.path} is a valid, shorter video",
-              file=sys.stderr)
     return result

@@ -292,7 +292,9 @@ class Parametrized:
                              f"{did_you_mean(name, decl)}")
         if isinstance(value, Bound):
             src_owner, src_name = value.owner, value.param_name
-            src_owner._links.setdefault(src_name, []).append((self, name))
+            links = src_owner._links.setdefault(src_name, [])
+            if not any(b is self and n == name for b, n in links):
+                links.append((self, name))
         value = decl[name].validate(plain(value), self._key(name))
         old = self._values.get(name)
         self._values[name] = value

@@ -31,7 +31,9 @@ data: it never runs code.
 """
 from __future__ import annotations
 
+import difflib
 import os
+import re
 import tempfile
 import tomllib
 from dataclasses import dataclass, field
@@ -39,7 +41,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from .errors import ParamError, PresetError
-from .params import Param, did_you_mean
+from .params import Param, close_names, did_you_mean
 
 META = ("sketch", "description")
 NAMESPACES = ("render", "camera", "sim", "shader")
@@ -81,7 +83,11 @@ def load(path: str | os.PathLike) -> Preset:
         with p.open("rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
-        raise PresetError(f"{p}: not valid TOML: {e}") from None
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
+        where = f"{p}, line {m.group(1)}" if m else str(p)
+        raise PresetError(f"{where}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise PresetError(f"{p}: cannot be read: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise PresetError(f"{p}: not a text file (TOML must be UTF-8)") from None
     flat: dict[str, Any] = {}
@@ -110,12 +116,18 @@ def parse_sets(items: Iterable[str]) -> dict[str, str]:
 
 
 class Source:
-    """Values from one place (a preset file, --set, a sketch's defaults), applied in order."""
+    """Values from one place (a preset file, --set, a sketch's defaults), applied in order.
 
-    def __init__(self, name: str, values: dict[str, Any], text: bool = False):
+    ``strict=False`` (the live window's own changes): keys that no longer name a
+    parameter, or values no longer valid (after the sketch file changed), are skipped
+    instead of failing.
+    """
+
+    def __init__(self, name: str, values: dict[str, Any], text: bool = False, strict: bool = True):
         self.name = name          # for messages: the file path, "--set", ...
         self.values = dict(values)
         self.text = text          # values are command-line text to parse
+        self.strict = strict
         self.used: set[str] = set()
 
 
@@ -149,31 +161,70 @@ def all_keys(sketch) -> list[str]:
     return sorted(set(targets(sketch, "before")) | set(targets(sketch, "after")))
 
 
+def _early_owners(sketch) -> dict:
+    return {"render": sketch.render, "camera": sketch.camera, "sim": sketch.stage.sim}
+
+
+def _early_keys(sketch) -> list[str]:
+    return [f"{ns}.{k}" for ns, owner in _early_owners(sketch).items() for k in owner.params()]
+
+
 def apply(sketch, sources: list[Source], phase: str) -> None:
-    """Apply every source's values that belong to ``phase``, lowest precedence first."""
-    tg = targets(sketch, phase)
+    """Apply every source's values that belong to ``phase``, lowest precedence first.
+
+    After setup, each source's ``shader.*`` keys go to the shader selected once that
+    source's own ``render.shader`` (if any) is applied: a preset that switches the shader
+    sets the new shader's uniforms.
+    """
     for src in sources:
-        for key, raw in src.values.items():
-            if phase == "before" and "." in key:
-                continue
-            if key not in tg:
-                if phase == "before":
+        if phase == "before":
+            tg = targets(sketch, "before")
+            keys = [k for k in src.values if "." not in k]
+            for key in keys:
+                if key not in tg:
+                    if not src.strict:
+                        continue
+                    # a sketch parameter's close name, or a table key it looks like (fps: render.fps)
+                    close = [c for c in close_names(key, tg) if "." not in c]
+                    close += [k for k in _early_keys(sketch)
+                              if difflib.SequenceMatcher(None, key, k.split(".", 1)[1]).ratio() >= 0.8]
+                    hint = ("did you mean " + " or ".join(repr(c) for c in close[:3]) + "?") if close \
+                        else did_you_mean(key, tg)
                     raise PresetError(f"{src.name}: unknown sketch parameter {key!r} of "
-                                      f"{type(sketch).__name__}; {did_you_mean(key, tg)}")
-                continue
-            owner, name, p = tg[key]
-            try:
-                value = p.parse(raw, key) if src.text else p.validate(raw, key)
-                owner.set_param(name, value)
-            except ParamError as e:
-                raise PresetError(f"{src.name}: {e}") from None
-            src.used.add(key)
+                                      f"{type(sketch).__name__}; {hint}")
+                _apply_one(src, key, tg[key])
+            continue
+        keys = [k for k in src.values if "." in k]
+        tg = targets(sketch, "after")
+        for key in [k for k in keys if not k.startswith("shader.")]:
+            if key in tg:
+                _apply_one(src, key, tg[key])
+        tg = targets(sketch, "after")     # the shader may have changed
+        for key in [k for k in keys if k.startswith("shader.")]:
+            if key in tg:
+                _apply_one(src, key, tg[key])
+
+
+def _apply_one(src: Source, key: str, target) -> None:
+    owner, name, p = target
+    raw = src.values[key]
+    try:
+        value = p.parse(raw, key) if src.text else p.validate(raw, key)
+        owner.set_param(name, value)
+    except ParamError as e:
+        if not src.strict:
+            return
+        raise PresetError(f"{src.name}: {e}") from None
+    src.used.add(key)
 
 
 def check_known_early(sketch, sources: list[Source]) -> None:
-    """Before setup(): reject unknown render/camera/sim keys at once (behaviors come later)."""
-    owners = {"render": sketch.render, "camera": sketch.camera, "sim": sketch.stage.sim}
+    """Before setup(): reject unknown or invalid render/camera/sim keys and unknown shaders
+    at once (behaviors' and shaders' parameters exist only after setup)."""
+    owners = _early_owners(sketch)
     for src in sources:
+        if not src.strict:
+            continue
         for key, raw in src.values.items():
             ns, _, rest = key.partition(".")
             if ns in owners:
@@ -183,33 +234,70 @@ def check_known_early(sketch, sources: list[Source]) -> None:
                     raise PresetError(f"{src.name}: unknown key {key!r}; {did_you_mean(key, valid)}")
                 p = decl[rest]
                 try:
-                    p.parse(raw, key) if src.text else p.validate(raw, key)
+                    value = p.parse(raw, key) if src.text else p.validate(raw, key)
                 except ParamError as e:
                     raise PresetError(f"{src.name}: {e}") from None
+                if key == "render.shader":
+                    from .errors import RenderError
+                    from .render.shading import load_shader
+                    try:
+                        load_shader(value, sketch.directory)
+                    except RenderError as e:
+                        raise PresetError(f"{src.name}: render.shader: {e}") from None
 
 
 def check_all_used(sketch, sources: list[Source]) -> None:
     """After setup(): every key of every source must have found its parameter."""
     valid = all_keys(sketch)
     for src in sources:
+        if not src.strict:
+            continue
         for key in src.values:
             if key not in src.used:
                 raise PresetError(f"{src.name}: unknown key {key!r}; {did_you_mean(key, valid)}")
 
 
+def current_values(sketch) -> dict[str, Any]:
+    """Every settable key path of a built sketch with its current value (``shader.*``:
+    the uniforms of the current shader, ``render.shader``)."""
+    out: dict[str, Any] = {}
+    for phase in ("before", "after"):
+        for key, (owner, name, p) in targets(sketch, phase).items():
+            out[key] = owner._values[name]
+    return out
+
+
 # -- saving ---------------------------------------------------------------------
-def snapshot(sketch, sketch_ref: str, description: str = "") -> dict:
-    """The sketch's current parameters as a preset dict: every sketch Param, and every
-    other value that differs from its Param's default."""
+def snapshot(sketch, sketch_ref: str, description: str = "", baseline: dict | None = None) -> dict:
+    """The sketch's current parameters as a preset dict.
+
+    Every sketch Param is written; every other value only where it differs from
+    ``baseline`` (what setup() and the sketch's ``defaults`` give, see
+    :func:`current_values`; without one, each Param's default), so that loading the
+    preset gives the same parameters. A behavior parameter linked to a sketch
+    parameter (and equal to it) is left to the link.
+    """
     import tomli_w  # noqa: F401  (checked here so a missing package fails before writing)
     data: dict[str, Any] = {"sketch": sketch_ref}
     if description:
         data["description"] = description
     for name, p in type(sketch).params().items():
         data[name] = _toml_value(sketch._values[name])
+    linked = set()
+    for sname in type(sketch).params():
+        for beh, pname in sketch.linked(sname):
+            if beh._values.get(pname) == sketch._values[sname]:
+                linked.add((id(beh), pname))
+    same_shader = baseline is not None and baseline.get("render.shader") == sketch.render.shader
     for key, (owner, name, p) in sorted(targets(sketch, "after").items()):
+        if (id(owner), name) in linked:
+            continue
         v = owner._values[name]
-        if v == p.default:
+        if baseline is not None and key in baseline and (same_shader or not key.startswith("shader.")):
+            ref = baseline[key]
+        else:
+            ref = p.default
+        if v == ref:
             continue
         node = data
         parts = key.split(".")
@@ -223,6 +311,19 @@ def _toml_value(v):
     return list(v) if isinstance(v, tuple) else v
 
 
+def new_preset_path(sketch_name: str, folder: str | os.PathLike = "presets") -> Path:
+    """``<folder>/<sketch>_<YYYYmmdd-HHMMSS>.toml``, with ``_2``, ``_3``, ... if that is taken."""
+    import time
+    folder = Path(folder)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    p = folder / f"{sketch_name}_{stamp}.toml"
+    k = 2
+    while p.exists():
+        p = folder / f"{sketch_name}_{stamp}_{k}.toml"
+        k += 1
+    return p
+
+
 def save(data: dict, path: str | os.PathLike, overwrite: bool = False) -> Path:
     """Write a preset atomically (temp file + rename); refuse to overwrite unless asked."""
     import tomli_w
@@ -231,12 +332,28 @@ def save(data: dict, path: str | os.PathLike, overwrite: bool = False) -> Path:
         raise PresetError(f"{p}: a preset file must end in .toml")
     if p.exists() and not overwrite:
         raise PresetError(f"{p}: exists already (use --force to overwrite)")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".toml.tmp", dir=p.parent)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".toml.tmp", dir=p.parent)
+    except OSError as e:
+        raise PresetError(f"{p}: cannot be written: {e.strerror or e}") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             tomli_w.dump(data, fh)
-        os.replace(tmp, p)
+        um = os.umask(0)   # mkstemp made it private (0600): give it a normal file's mode
+        os.umask(um)
+        os.chmod(tmp, 0o666 & ~um)
+        if overwrite:
+            os.replace(tmp, p)
+        else:
+            try:               # fails if the file appeared meanwhile: never overwrite by accident
+                os.link(tmp, p)
+            except FileExistsError:
+                raise PresetError(f"{p}: exists already (use --force to overwrite)") from None
+            except OSError:    # no hard links here (some file systems)
+                os.replace(tmp, p)
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -84,11 +84,16 @@ def load_sketch_class(path: Path) -> type:
         raise SketchError(f"{path}: cannot be imported as Python")
     module = importlib.util.module_from_spec(spec)
     sys.modules[modname] = module
+    folder = str(path.resolve().parent)   # a sketch may import helper modules next to it
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
     except IsoflowError:
+        sys.modules.pop(modname, None)
         raise
     except Exception as e:
+        sys.modules.pop(modname, None)
         raise SketchError(f"{path}: failed to load: {_where(e, path)}") from e
     classes = [c for c in vars(module).values()
                if inspect.isclass(c) and issubclass(c, Sketch) and c.__module__ == modname]
@@ -107,11 +112,27 @@ def load_sketch_class(path: Path) -> type:
 
 
 def _where(e: BaseException, path: Path) -> str:
+    """``Type: message (line N)``: N is the last line of ``path`` in the traceback."""
     import traceback
     tb = traceback.extract_tb(e.__traceback__)
     lines = [f for f in tb if Path(f.filename).resolve() == Path(path).resolve()]
     loc = f" (line {lines[-1].lineno})" if lines else ""
+    if not loc and isinstance(e, SyntaxError) and e.lineno and e.filename and \
+            Path(e.filename).resolve() == Path(path).resolve():
+        return f"{type(e).__name__}: {e.msg} (line {e.lineno})"
     return f"{type(e).__name__}: {e}{loc}"
+
+
+def _sketch_failure(e: BaseException, path: Path, what: str) -> IsoflowError:
+    """The error to raise when the sketch's ``what`` (setup(), draw(3)) raised ``e``: the
+    message names the sketch file and line; isoflow's own errors keep their class."""
+    msg = f"{path}: {what} failed: {_where(e, path)}"
+    if isinstance(e, IsoflowError):
+        try:
+            return type(e)(msg)
+        except Exception:
+            pass
+    return SketchError(msg)
 
 
 class Runner:
@@ -135,8 +156,15 @@ class Runner:
             self.sketch_path = resolve_sketch(sketch)
         self.sets = pr.parse_sets(sets)
         self.overrides = dict(overrides or {})
+        #: values changed in the live window (highest precedence, kept across rebuilds;
+        #: keys that stop existing after a sketch edit are skipped, not errors)
+        self.live: dict[str, Any] = {}
         self.seed = seed
         self.sketch: Sketch | None = None
+        self.sketch_class: type | None = None
+        #: every key's value after setup() and the sketch's defaults, before the preset and
+        #: --set (what :meth:`snapshot` compares with)
+        self.baseline: dict[str, Any] = {}
         self.build()
 
     @property
@@ -149,10 +177,20 @@ class Runner:
             out.append(pr.Source(str(self.preset.path), self.preset.values))
         out.append(pr.Source("--set", self.sets, text=True))
         out.append(pr.Source("command line", self.overrides))
+        out.append(pr.Source("live window", self.live, strict=False))
+        return out
+
+    def file_values(self) -> dict[str, Any]:
+        """The values the sketch's ``defaults`` and the preset file give, by key path."""
+        out = dict(getattr(self.sketch_class, "defaults", {}) or {})
+        if self.preset is not None:
+            out.update(self.preset.values)
         return out
 
     def build(self, cls: type | None = None) -> Sketch:
-        """(Re)load the sketch, apply values before setup(), run setup(), apply the rest."""
+        """(Re)load the sketch, apply values before setup(), run setup(), apply the rest.
+
+        On any error the previous sketch (if any) stays in place."""
         cls = cls or load_sketch_class(self.sketch_path)
         srcs = self.sources(cls)
         sk = cls(seed=self.seed)
@@ -161,20 +199,26 @@ class Runner:
         pr.check_known_early(sk, srcs)
         try:
             sk.setup()
-        except IsoflowError:
-            raise
         except Exception as e:
-            raise SketchError(f"{self.sketch_path}: setup() failed: {_where(e, self.sketch_path)}") from e
-        pr.apply(sk, srcs, "after")
+            raise _sketch_failure(e, self.sketch_path, "setup()") from e
+        pr.apply(sk, srcs[:1], "after")
+        baseline = pr.current_values(sk)
+        pr.apply(sk, srcs[1:], "after")
         pr.check_all_used(sk, srcs)
-        self.sketch = sk
+        self.sketch, self.sketch_class, self.baseline = sk, cls, baseline
         return sk
 
     def reload(self) -> Sketch:
-        """Re-read the sketch and preset files and rebuild (the live window's reload)."""
-        if self.preset is not None and self.preset.path is not None:
-            self.preset = pr.load(self.preset.path)
-        return self.build()
+        """Re-read the sketch and preset files and rebuild (the live window's reload).
+        On an error nothing changes: the old sketch and preset stay."""
+        old = self.preset
+        try:
+            if self.preset is not None and self.preset.path is not None:
+                self.preset = pr.load(self.preset.path)
+            return self.build()
+        except BaseException:
+            self.preset = old
+            raise
 
     def watched_files(self) -> list[Path]:
         files = [self.sketch_path]
@@ -183,8 +227,7 @@ class Runner:
         return files
 
     def frame_count(self) -> int:
-        r = self.sketch.render
-        return r.frames if r.frames > 0 else max(1, round(r.seconds * r.fps))
+        return self.sketch.render.frame_count()
 
     def draw(self, k: int):
         """Run the sketch's draw() for frame ``k``; returns the frame's draw list."""
@@ -193,10 +236,8 @@ class Runner:
         sk.drawlist.clear()
         try:
             sk.draw(k)
-        except IsoflowError:
-            raise
         except Exception as e:
-            raise SketchError(f"{self.sketch_path}: draw({k}) failed: {_where(e, self.sketch_path)}") from e
+            raise _sketch_failure(e, self.sketch_path, f"draw({k})") from e
         return sk.drawlist
 
     def advance(self) -> None:
@@ -206,4 +247,4 @@ class Runner:
     def snapshot(self, description: str = "") -> dict:
         ref = self.name if self.sketch_path.parent in [d.resolve() for d in search_dirs("sketches")] \
             else str(self.sketch_path)
-        return pr.snapshot(self.sketch, ref, description)
+        return pr.snapshot(self.sketch, ref, description, baseline=self.baseline)

@@ -139,8 +139,12 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
         settings.check_video_size()
     own = source is None
     src = source or FrameSource(settings, sketch_dir=sketch_dir, fallback=fallback)
-    exporter = ParticleExporter(export_dir) if export_dir else None
     writer = open_output(output, src.width, src.height, settings.fps, crf=settings.crf, preset=settings.preset)
+    try:
+        exporter = ParticleExporter(export_dir) if export_dir else None
+    except BaseException:
+        writer.abort()
+        raise
     bar = None
     if progress:
         try:

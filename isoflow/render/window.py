@@ -308,7 +308,7 @@ class LiveWindow:
                 try:
                     old = c.get()
                     new = self._widget(g, c, name or c.key, old)
-                    if new is not None and new != old:
+                    if new is not None and not _same(new, old):
                         c.set(new)
                 except (ParamError, RenderError) as e:
                     self.message = str(e)
@@ -379,3 +379,14 @@ class LiveWindow:
         except Exception:
             pass
         self._ini.cleanup()
+
+
+def _same(a, b) -> bool:
+    """Slider values come back float32-rounded: compare floats (and vectors) in float32."""
+    import numpy as np
+    if isinstance(a, (float, tuple)) or isinstance(b, (float, tuple)):
+        try:
+            return bool(np.array_equal(np.float32(a), np.float32(b)))
+        except (TypeError, ValueError):
+            return a == b
+    return a == b
