@@ -5,7 +5,8 @@ the smoothing length ``h`` through the grid space:
 
 1. **density and pressure**
    ``rho_i = sum_j m_j W_poly6(x_i - x_j)`` (eq. 6 with eq. 13), optionally
-   Shepard-normalised by ``sum_j (m_j / rho_j) W_ij`` (section 2.1), then an
+   Shepard-normalised by ``sum_j (m_j / rho_j) W_ij`` with this step's summation
+   densities rho_j (section 2.1; a second neighbour pass), then an
    equation of state: ``p = k (rho - rho0)`` (eq. 9, ``eos = "linear"``) or
    Tait ``p = B ((rho / rho0)^gamma - 1)`` (eq. 10, ``eos = "tait"``, gamma = 7).
 
@@ -169,10 +170,11 @@ def _eos(rho: ti.f32, fp: ti.template()) -> ti.f32:
 
 
 @ti.func
-def _density_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.template(), g: ti.template(),
-                 k: ti.template(), shepard: ti.template()):
-    rho = 0.0
-    vol = 0.0
+def _neighbour_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.template(), g: ti.template(),
+                   k: ti.template(), volume: ti.template(), rho0: ti.f32) -> ti.f32:
+    """sum_j m_j W(x_i - x_j) (eq. 6), or with ``volume`` sum_j m_j / rho_j W (rho_j from the
+    DENSITY row; rho0 if that is 0)."""
+    acc = 0.0
     c = cell_coord(xi, g)
     R = reach(k.h, g)
     for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
@@ -181,20 +183,41 @@ def _density_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.template
             d = xi - x3[POS, j]
             r2 = d.dot(d)
             if r2 < k.h2:
-                w = poly6(r2, k)
-                m = x1[MASS, j]
-                rho += m * w
-                if ti.static(shepard):
-                    vol += m / x1[DENSITY, j] * w
-    return rho, vol
+                w = poly6(r2, k) * x1[MASS, j]
+                if ti.static(volume):
+                    rj = x1[DENSITY, j]
+                    w /= rj if rj > 0.0 else rho0
+                acc += w
+    return acc
+
+
+@ti.func
+def _total(xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
+           k: ti.template(), fp: ti.template(), volume: ti.template(),
+           use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+           use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+           use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
+           wp: ti.template()) -> ti.f32:
+    """Density (eq. 6, and eq. 16's wall term) or, with ``volume``, the Shepard sum of volumes.
+    Boundary and mirror particles count with the rest density in the volume sum."""
+    acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fp.rho0)
+    scale = 1.0 / fp.rho0 if ti.static(volume) else 1.0
+    if ti.static(use_bp):
+        acc += _neighbour_sum(xi, b3, b1, bcs, g, k, False, fp.rho0) * scale
+    if ti.static(use_mp):
+        acc += _neighbour_sum(xi, m3, m1, mcs, g, k, False, fp.rho0) * scale
+    if ti.static(use_ww):
+        acc += fp.rho0 * ztable(zt, wp, ZR, sdf_value(sdf, si, xi)) * scale
+    return acc
 
 
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  shepard: ti.template(), out: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  eos: ti.template(),
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+    """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10)."""
     g = load_grid(grid)
     k = coeffs_from(u, 0)
     fp = fluid_params(u)
@@ -202,37 +225,35 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     wp = wall_params(u)
     ti.loop_config(serialize=serial)
     for i in range(n):
-        xi = f3[POS, i]
-        rho, vol = _density_sum(xi, f3, f1, cs, g, k, shepard)
-        if ti.static(use_bp):
-            r2_, v2_ = _density_sum(xi, b3, b1, bcs, g, k, False)
-            rho += r2_
-            if ti.static(shepard):
-                vol += r2_ / fp.rho0
-        if ti.static(use_mp):
-            r3_, v3_ = _density_sum(xi, m3, m1, mcs, g, k, shepard)
-            rho += r3_
-            vol += v3_
-        if ti.static(use_ww):
-            zr = fp.rho0 * ztable(zt, wp, ZR, sdf_value(sdf, si, xi))
-            rho += zr
-            if ti.static(shepard):
-                vol += zr / fp.rho0
-        if ti.static(shepard):
-            if vol > 1e-6:
-                rho /= vol
-            out[i] = rho
-        else:
-            f1[DENSITY, i] = rho
+        rho = _total(f3[POS, i], f3, f1, cs, g, k, fp, False, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
+                     use_ww, sdf, si, zt, wp)
+        f1[DENSITY, i] = rho
+        if ti.static(eos):
             f1[PRESSURE, i] = _eos(rho, fp)
 
 
 @ti.kernel
-def _store_density(f1: ND1, n: ti.i32, u: UNI, rho: ti.types.ndarray(dtype=ti.f32, ndim=1)):
+def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
+                  out: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                  use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
+                  use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+    """Shepard normalisation (seed section 2.1): rho_i / sum_j (m_j / rho_j) W_ij with the raw
+    summation densities of this step, then the pressure."""
+    g = load_grid(grid)
+    k = coeffs_from(u, 0)
     fp = fluid_params(u)
+    si = sdf_info(u, U_SDF)
+    wp = wall_params(u)
+    ti.loop_config(serialize=serial)
     for i in range(n):
-        f1[DENSITY, i] = rho[i]
-        f1[PRESSURE, i] = _eos(rho[i], fp)
+        vol = _total(f3[POS, i], f3, f1, cs, g, k, fp, True, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
+                     use_ww, sdf, si, zt, wp)
+        out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        f1[DENSITY, i] = out[i]
+        f1[PRESSURE, i] = _eos(out[i], fp)
 
 
 @ti.func
@@ -481,12 +502,11 @@ class Fluid(Behavior):
         cs = sp.cell_start(s)
         serial = backend.serial(s.n, heavy=True)
         shepard = bool(self.normalize_density)
-        if shepard and (self._rho is None or self._rho.shape[0] < s.capacity):
-            self._rho = ti.ndarray(ti.f32, s.capacity)
-        out = self._rho if shepard else dummies()["rho"]
-        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, shepard, out, *bp, *mp, *ww)
+        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, *bp, *mp, *ww)
         if shepard:
-            _store_density(s.f1, s.n, u, self._rho)
+            if self._rho is None or self._rho.shape[0] < s.capacity:
+                self._rho = ti.ndarray(ti.f32, s.capacity)
+            _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, *bp, *mp, *ww)
         for b in boundaries:
             b.after_density(self)
         _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, *bp, *mp, *ww)

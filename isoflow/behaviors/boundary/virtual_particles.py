@@ -31,10 +31,17 @@ static swarm in the fluid's space. They take part in the fluid's sums:
   barrier D (r0/r)^10 / 10 exceeds |v|^2 / 2. The force is capped at
   r = r0 / 2 (explicit steps cannot resolve r^-13 closer than that), and
   ``r0`` a fraction of
-  the fluid's spacing (the seed: "close to the initial particle spacing"; the
-  default, one spacing, is how far a resting fluid lattice's first layer is
-  from the first boundary layer, so the repulsion is zero at rest and only
-  acts on agents pressing closer).
+  the fluid's spacing (the seed: "close to the initial particle spacing";
+  default one spacing, a little more than the resting distance ``(s + s_b)/2``
+  from the fluid's first layer to the first boundary layer, so that the wall is
+  stiff as soon as an agent presses on it).
+
+The boundary is sampled at half the fluid spacing by default: measured on a
+settled 10-layer water column (tests/test_boundary.py), a wall sampled at the
+fluid spacing left the mid-depth pressure 11% above rho0 g (H - y) and the
+column ringing; at half the spacing 8%, and its kinetic energy 15 times lower.
+With r0 at the resting distance instead of one spacing, a drop falling 1 m
+into the jar pushed 2 of 1,728 agents through the wall.
 
 Limits: the seed's leaks came from steps longer than the cut-off (section 5.1.1);
 here the adaptive step keeps every move below ``cfl * r0 / 4`` (a length scale
@@ -59,12 +66,11 @@ class VirtualParticles(FluidBoundary):
     reads = ("pos", "vel", "density", "pressure")
     writes = ("density", "acc")
 
-    spacing = Param(0.0, min=0.0, max=1e3, doc="distance between boundary particles; 0: the fluid spacing")
+    spacing = Param(0.0, min=0.0, max=1e3, doc="distance between boundary particles; 0: half the fluid spacing")
     layers = Param(0, min=0, max=8, doc="layers of boundary particles behind the surface; 0: ceil(h / spacing)")
     repulsion = Param(0.01, min=0.0, max=100.0,
                       doc="least D of eq. 7 as a fraction of c^2 (c: sound speed); D >= |v|max^2 always")
-    cutoff = Param(1.0, min=0.05, max=10.0,
-                   doc="r0 of eq. 7 in fluid spacings (a resting fluid is one spacing from the boundary agents)")
+    cutoff = Param(1.0, min=0.05, max=10.0, doc="r0 of eq. 7 in fluid spacings")
     pressure = Param("mirror", choices=("mirror", "zero"),
                      doc="boundary particles carry the agent's pressure (mirror) or none (zero)")
     friction = Param(1.0, min=0.0, max=100.0, doc="scale of the wall's viscous drag (eq. 11 with v_b = 0)")
@@ -85,7 +91,10 @@ class VirtualParticles(FluidBoundary):
                             f"containers to the sketch with self.container(...)")
 
     def boundary_spacing(self, fluid: Fluid) -> float:
-        return self.spacing if self.spacing > 0 else fluid_spacing(fluid)
+        return self.spacing if self.spacing > 0 else 0.5 * fluid_spacing(fluid)
+
+    def r0(self, fluid: Fluid) -> float:
+        return self.cutoff * fluid_spacing(fluid)
 
     def layer_count(self, fluid: Fluid) -> int:
         if self.layers > 0:
@@ -96,7 +105,7 @@ class VirtualParticles(FluidBoundary):
         f = fluid_of(self.swarm)
         if f is None or self.swarm.n == 0:
             return None
-        return 0.25 * self.cutoff * fluid_spacing(f)
+        return 0.25 * self.r0(f)
 
     def _build(self, fluid: Fluid) -> None:
         s = self.boundary_spacing(fluid)
@@ -132,7 +141,7 @@ class VirtualParticles(FluidBoundary):
     def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
         b = self.particles
         D = max(self.repulsion * fluid.sound_speed() ** 2, self.stage.vmax(self.swarm.name) ** 2)
-        fluid.uniforms.set(U_BD, [D, self.cutoff * fluid_spacing(fluid), 1,
+        fluid.uniforms.set(U_BD, [D, self.r0(fluid), 1,
                                   int(self.pressure == "mirror"), self.friction])
         return {"bp": (True, b.f3, b.f1, b.space.cell_start(b))}
 
