@@ -127,13 +127,16 @@ def _grid_from_box(bbox: GridND, grid: GridND, cell: ti.f32, lx: ti.f32, ly: ti.
                 if bbox[d] <= bbox[3 + d]:
                     a[d] = ti.max(bbox[d], a[d])
                     b[d] = ti.min(bbox[3 + d], b[d])
+                else:  # no agents at all: one cell
+                    a[d] = 0.0
+                    b[d] = 0.0
                 if b[d] < a[d]:
                     b[d] = a[d]
         h = cell
         dims = ivec3(1)
         for _it in range(64):
             for d in ti.static(range(3)):
-                dims[d] = ti.cast(ti.floor((b[d] - a[d]) / h), ti.i32) + 1
+                dims[d] = ti.cast(ti.min(ti.floor((b[d] - a[d]) / h), 1.0e8), ti.i32) + 1
             tot = ti.cast(dims[0], ti.f64) * dims[1] * dims[2]
             if tot <= max_cells:
                 break
@@ -155,8 +158,10 @@ def _agent_cell(f3: ti.template(), f1: ti.template(), i: ti.i32, g: ti.template(
 
 
 @ti.kernel
-def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank: IDX, cell_start: IDX):
-    """Stable counting sort on one thread: rank = order of arrival within the cell."""
+def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank: IDX,
+                  cell_start: IDX) -> ti.i32:
+    """Stable counting sort on one thread: rank = order of arrival within the cell.
+    Returns the number of alive agents (the start of the dead bin)."""
     g = load_grid(grid)
     ti.loop_config(serialize=True)
     for c in range(g.ncells + 2):
@@ -174,11 +179,12 @@ def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank:
             k = cell_start[c]
             cell_start[c] = acc
             acc += k
+    return cell_start[g.ncells]
 
 
 @ti.kernel
 def _count_parallel(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank: IDX, cell_start: IDX,
-                    block_sum: IDX):
+                    block_sum: IDX) -> ti.i32:
     """Counting with atomics and a two-level scan (GPU path; also correct on the CPU)."""
     g = load_grid(grid)
     nc = g.ncells + 2
@@ -205,6 +211,7 @@ def _count_parallel(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, ran
             acc += k
     for t in range(nc):
         cell_start[t] += block_sum[t // 1024]
+    return cell_start[g.ncells]
 
 
 @ti.kernel
@@ -373,9 +380,9 @@ class GridSpace:
 
     def _sort(self, s: "Swarm", b: _Binning) -> None:
         if self.serial:
-            _count_serial(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start)
+            alive = _count_serial(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start)
         else:
-            _count_parallel(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start, b.block_sum)
+            alive = _count_parallel(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start, b.block_sum)
         _reorder(s.f3, s.f1, s.i1, s.f3b, s.f1b, s.i1b, s.n, self.grid, b.cell_of, b.rank, b.cell_start,
                  backend.serial(s.n))
         s.f3, s.f3b = s.f3b, s.f3
@@ -383,12 +390,7 @@ class GridSpace:
         s.i1, s.i1b = s.i1b, s.i1
         if not self.serial:
             _sort_cells_by_id(s.i1, s.f3, s.f1, b.cell_start, self.grid)
-        if s.may_die:
-            s.n = self.alive_count(s)
-
-    def alive_count(self, s: "Swarm") -> int:
-        ncells = int(self.grid.to_numpy()[8])
-        return int(self.bins[s.name].cell_start.to_numpy()[ncells])
+        s.n = int(alive)
 
     def grid_info(self) -> dict:
         g = self.grid.to_numpy()

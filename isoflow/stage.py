@@ -125,7 +125,7 @@ class Stage:
             if s.space is None:
                 continue
             for b in s.behaviors:
-                s.space.need(f"{s.name}.{b.name}", b.radius() if b.enabled else None)
+                s.space.need(f"{s.name}.{b.name}", b.neighbor_radius() if b.enabled else None)
 
     def _bin(self) -> None:
         self._update_radii()

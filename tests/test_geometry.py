@@ -382,11 +382,9 @@ def test_mesh_and_boundaries_samples():
 
 
 def test_numpy_sampler_matches_the_fluid_kernel():
-    """SDFGrid.sample is the host twin of the fluid's ``sdf_value`` / ``sdf_normal`` (section 6.1.1)."""
+    """SDFGrid.sample is the host twin of the kernels' ``sdf_value`` / ``sdf_normal`` (section 6.1.1)."""
     import taichi as ti
-    fluid = pytest.importorskip("isoflow.behaviors.fluid")
-    if not all(hasattr(fluid, n) for n in ("sdf_value", "sdf_normal", "sdf_info", "sdf_info_values")):
-        pytest.skip("the fluid module has no SDF sampling functions")
+    from isoflow import sdf as fluid
 
     @ti.kernel
     def run(sdf: ti.types.ndarray(dtype=ti.f32, ndim=3), u: ti.types.ndarray(dtype=ti.f32, ndim=1),

@@ -4,3 +4,13 @@ from .fluid import Fluid
 from .forces import Gravity, Spring
 
 __all__ = ["Behavior", "Fluid", "Gravity", "Spring"]
+
+# issue 5: flocking, force fields, forces, emitters, interactions between swarms
+from .forces import Attractor, Damping, Drag, Jitter, Repulsor, SpeedLimit
+from .flock import DistanceGrid, Flock
+from .field import ForceField, StirField, VectorGrid
+from .emitter import Emitter, KillVolume
+from .couple import AvoidSwarm, CarriedByFluid
+
+__all__ += ["Attractor", "Damping", "Drag", "Jitter", "Repulsor", "SpeedLimit", "DistanceGrid", "Flock",
+            "ForceField", "StirField", "VectorGrid", "Emitter", "KillVolume", "AvoidSwarm", "CarriedByFluid"]

@@ -8,7 +8,7 @@ Taichi kernel launches over all agents of its swarm. A behavior
   their current values are passed to its kernels as arguments each step;
 * says which swarm parameters it ``reads`` and ``writes`` (documentation,
   and checked: a behavior that needs ``hunger`` fails clearly if the swarm has none);
-* may ask its swarm's space for a neighbour ``radius()``;
+* may ask its swarm's space for a neighbour radius (``neighbor_radius()``);
 * takes part in the step through hooks, in stack order:
 
   ``before_step(dt)``   add or remove agents (emitters)
@@ -87,7 +87,7 @@ class Behavior(Parametrized):
         """Allocate what the behavior needs once its swarm is known."""
 
     # -- step hooks ----------------------------------------------------------
-    def radius(self) -> float | None:
+    def neighbor_radius(self) -> float | None:
         """Neighbour search radius in the swarm's space, or None."""
         return None
 

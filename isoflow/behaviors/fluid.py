@@ -42,6 +42,7 @@ from ..errors import ParamError
 from ..params import Param
 from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
+from ..sdf import SDF3, sdf_info, sdf_normal, sdf_value
 from ..uniforms import Uniforms
 from .base import Behavior
 
@@ -63,13 +64,10 @@ FluidParams = ti.types.struct(rho0=ti.f32, stiffness=ti.f32, gamma=ti.f32, eos=t
                               mu=ti.f32)
 BoundaryParams = ti.types.struct(D=ti.f32, r0=ti.f32, lj=ti.i32, mirror_pressure=ti.i32, friction=ti.f32,
                                  rho0=ti.f32)
-#: a signed distance grid: phi > 0 in the fluid's free space, < 0 in solids
-SDFInfo = ti.types.struct(origin=vec3, cell=ti.f32, inv_cell=ti.f32, dims=ivec3)
 #: wall weight tables Z(d) for d in [0, dmax], as volume sums of a wall lattice (rows):
 #: ZR = sum V_w W_poly6, ZG = |sum V_w grad W_spiky . n|, ZV = sum V_w lap W_visc
 WallParams = ti.types.struct(dmax=ti.f32, inv_dd=ti.f32, nz=ti.i32, push_d=ti.f32, push=ti.i32,
                              pgrad=ti.i32, friction=ti.f32)
-SDF3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
 ZTAB = ti.types.ndarray(dtype=ti.f32, ndim=2)
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
 ZR, ZG, ZV = 0, 1, 2
@@ -93,56 +91,6 @@ def wall_params(u: ti.template()) -> WallParams:
     return WallParams(dmax=u[U_WDMAX], inv_dd=u[U_WINVDD], nz=ti.cast(u[U_WNZ], ti.i32), push_d=u[U_WPUSHD],
                       push=ti.cast(u[U_WPUSH], ti.i32), pgrad=ti.cast(u[U_WPGRAD], ti.i32),
                       friction=u[U_WFRICTION])
-
-
-@ti.func
-def sdf_info(u: ti.template(), at: ti.template()) -> SDFInfo:
-    return SDFInfo(origin=vec3(u[at], u[at + 1], u[at + 2]), cell=u[at + 3], inv_cell=u[at + 4],
-                   dims=ivec3(ti.cast(u[at + 5], ti.i32), ti.cast(u[at + 6], ti.i32),
-                              ti.cast(u[at + 7], ti.i32)))
-
-
-def sdf_info_values(origin, cell: float, dims) -> list[float]:
-    """Host side of :func:`sdf_info` (8 floats)."""
-    return [*map(float, origin), float(cell), 1.0 / float(cell), *map(float, dims)]
-
-
-# -- signed distance sampling (shared with boundary behaviors) -------------------
-@ti.func
-def sdf_value(sdf: ti.template(), s: ti.template(), x: vec3) -> ti.f32:
-    """Trilinear interpolation of the grid ``sdf`` at ``x`` (clamped; beyond the grid a
-    negative value keeps decreasing with the distance to the grid box)."""
-    lo = s.origin
-    hi = s.origin + (s.dims - 1) * s.cell
-    xc = ti.math.clamp(x, lo, hi)
-    f = (xc - lo) * s.inv_cell
-    base = ti.min(ti.cast(ti.floor(f), ti.i32), s.dims - 2)
-    base = ti.max(base, 0)
-    t = f - base
-    v = 0.0
-    for dx, dy, dz in ti.static(ti.ndrange(2, 2, 2)):
-        w = (t[0] if dx else 1.0 - t[0]) * (t[1] if dy else 1.0 - t[1]) * (t[2] if dz else 1.0 - t[2])
-        v += w * sdf[base[0] + dx, base[1] + dy, base[2] + dz]
-    out = (x - xc).norm()
-    if v < 0.0:
-        v -= out
-    return v
-
-
-@ti.func
-def sdf_normal(sdf: ti.template(), s: ti.template(), x: vec3) -> vec3:
-    """Unit gradient of the distance field (points into the fluid's free space)."""
-    e = 0.5 * s.cell
-    g = vec3(0.0)
-    for d in ti.static(range(3)):
-        off = vec3(0.0)
-        off[d] = e
-        g[d] = sdf_value(sdf, s, x + off) - sdf_value(sdf, s, x - off)
-    n = vec3(0.0, 1.0, 0.0)
-    ln = g.norm()
-    if ln > 1e-12:
-        n = g / ln
-    return n
 
 
 @ti.func
@@ -421,7 +369,7 @@ class Fluid(Behavior):
         return [b for b in self.swarm.behaviors.active() if isinstance(b, FluidBoundary)]
 
     # -- stepping ------------------------------------------------------------
-    def radius(self):
+    def neighbor_radius(self):
         return self.smoothing
 
     def length_scale(self):

@@ -15,8 +15,9 @@ from ...params import Param
 from ...swarm import ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..base import Behavior
-from ..fluid import SDF3, U_SDF, sdf_info, sdf_info_values, sdf_normal, sdf_value
-from .common import as_boundaries, upload_sdf
+from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
+from ..fluid import U_SDF
+from .common import as_boundaries
 
 
 @ti.kernel
@@ -70,9 +71,9 @@ class Collide(Behavior):
     def after_step(self, dt: float) -> None:
         from ... import backend
         if self._key != self.cell:
-            grid = self._geometry().sdf_grid(self.cell, margin=4 * self.cell)
-            self._sdf = upload_sdf(grid)
-            self._u.set(U_SDF, sdf_info_values(grid.origin, grid.cell, grid.dims))
+            grid = DistanceGrid.of(self._geometry().sdf_grid(self.cell, margin=4 * self.cell))
+            self._sdf = grid.device
+            self._u.set(U_SDF, grid.info())
             self._key = self.cell
         s = self.swarm
         _collide(s.f3, s.n, self._sdf, self._u.sync(), self.margin, self.restitution, self.friction,

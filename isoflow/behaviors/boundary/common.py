@@ -1,6 +1,5 @@
 """Helpers shared by the boundary methods."""
 import numpy as np
-import taichi as ti
 
 from ...errors import GeometryError
 
@@ -37,10 +36,3 @@ def fluid_spacing(fluid) -> float:
         return 0.5 * fluid.smoothing
     m = float(np.median(s.get("mass")))
     return (m / fluid.rest_density) ** (1.0 / 3.0)
-
-
-def upload_sdf(grid):
-    arr = np.ascontiguousarray(grid.phi, dtype=np.float32)
-    nd = ti.ndarray(ti.f32, arr.shape)
-    nd.from_numpy(arr)
-    return nd

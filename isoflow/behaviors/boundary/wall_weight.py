@@ -44,9 +44,9 @@ import taichi as ti
 from ...errors import GeometryError, ParamError
 from ...params import Param
 from ...swarm import ND3, POS, VEL
-from ..fluid import (SDF3, UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX, sdf_info, sdf_info_values, sdf_normal,
-                     sdf_value)
-from .common import as_boundaries, fluid_of, fluid_spacing, upload_sdf
+from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
+from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
+from .common import as_boundaries, fluid_of, fluid_spacing
 
 NZ = 64
 
@@ -153,8 +153,8 @@ class WallWeights(FluidBoundary):
         key = (round(cell, 9),)
         if key != self._sdf_key:
             geo = self._geometry()
-            self.grid = geo.sdf_grid(cell, margin=2.0 * fluid.smoothing)
-            self._sdf = upload_sdf(self.grid)
+            self.grid = DistanceGrid.of(geo.sdf_grid(cell, margin=2.0 * fluid.smoothing))
+            self._sdf = self.grid.device
             self._sdf_key = key
             sp = self.swarm.space
             if sp is not None and sp.bounds is None:
@@ -180,8 +180,7 @@ class WallWeights(FluidBoundary):
         u = fluid.uniforms
         u.set(U_WDMAX, [h, (NZ - 1) / h, NZ, self.wall_distance * s, int(self.push),
                         int(self.pressure_term), self.friction])
-        g = self.grid
-        u.set(U_SDF, sdf_info_values(g.origin, g.cell, g.dims))
+        u.set(U_SDF, self.grid.info())
         return {"ww": (True, sdf, zt)}
 
     def after_step(self, dt: float) -> None:

@@ -1,0 +1,605 @@
+"""Flocking: Reynolds' boids (1987) and steering behaviors (1999), data-parallel.
+
+One :class:`Flock` behavior holds every rule, evaluated in **one** kernel pass
+over the swarm that visits each agent's neighbours once through the grid space
+(the ``row_range`` pattern of :mod:`isoflow.space`, never all pairs):
+
+=============  ==================================================================
+rule           steering acceleration (each truncated to ``max_force``, then weighted)
+=============  ==================================================================
+separation     Reynolds 1999's repulsion from neighbours closer than
+               ``separation_radius``: ``g r_s sum_j (x_i - x_j) / |x_i - x_j|^2``
+               with ``g = agility * max_speed`` (one neighbour at ``r_s`` gives g)
+alignment      ``agility * (d - v_i)`` with d the neighbours' mean velocity
+               direction (within ``alignment_radius``) at the agent's own speed:
+               it turns the agent, cruise sets the speed
+cohesion       flock centring (Reynolds 1987): ``g (c_i - x_i) / r_c``, toward the
+               centroid ``c_i`` of the neighbours within ``r_c = cohesion_radius``
+cruise         speed control: ``agility * (cruise_speed - |v|)`` along the heading
+seek / flee    desired velocity toward / away from a point at ``max_speed``
+               (flee only within ``flee_radius``)
+arrive         seek that slows down inside ``arrive_radius``
+wander         seek a point on a sphere ahead of the agent that random-walks
+               (Reynolds 1999; the sphere point is a swarm row ``wander``,
+               advanced in ``after_step`` by :mod:`isoflow.rng`)
+containment    back inside the world box (``world = "box"``) and/or away from
+               the solids of a signed distance field (:meth:`Flock.set_sdf`),
+               probed ``lookahead`` seconds ahead (obstacle avoidance)
+=============  ==================================================================
+
+The 1999 steering behaviors steer toward a desired velocity ``d``: Reynolds'
+``truncate(d - v, max_force)``, written as a rate, ``truncate(agility * (d - v),
+max_force)``, so that it does not depend on the step size (Reynolds' per-frame
+form is ``agility = 1/dt``). Separation and cohesion are forces instead (a
+desired velocity minus v would brake every bird that steers sideways: flocks
+crawl at min_speed), and cruise keeps the speed. The steering of each rule is
+multiplied by its weight and **added to the acceleration row ``acc``**:
+steering is a force per unit mass, composes with gravity, force fields and the
+fluid, and is integrated by the stage's integrator like any force. Speed limits
+are not forces: ``after_step`` clamps every agent's speed into
+``[min_speed, max_speed]`` after the integrator's kick.
+
+Neighbours must be inside the field of view: a cone of full angle ``fov``
+degrees around the agent's velocity (agents at rest see all around).
+
+Containment has priority: its urgency ``q`` in [0, 1] (how deep the probe
+``x + v * lookahead`` is in the ``margin`` band of a wall or solid) fades every
+other rule by ``1 - q``. It *turns* agents (a lateral acceleration toward the
+heading ``h + 2 q n``, n the wall's inward normal taken at the agent) rather than
+braking them, which ``min_speed`` would undo; head-on agents turn to a side of
+their own. With an SDF and ``hard_wall``, an agent that still ends a step inside
+a solid is projected back onto its surface (its inward velocity removed).
+
+Worlds (``world``): ``open`` (no bounds), ``box`` (a soft box: steering back
+from within ``margin`` of the walls of ``bounds_lo .. bounds_hi``) or
+``wrap`` (periodic box: positions are wrapped in ``after_step`` and the
+neighbour search **is** periodic: an agent within the largest radius of a face
+also searches around its periodic images, so the flock has no seams; the box
+must be at least twice the largest radius on every axis). The grid space need
+not know the box (its grid clamps; the images are searched explicitly), but a
+wrap world gives the box as bounds to a space that has none and bins the flock
+alone, which saves the per-step bounding box.
+
+Agents whose ``size`` is 0 get ``size``; with ``color_by`` the color row
+follows the speed or the heading (shaders read both rows).
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from .. import backend
+from ..errors import ParamError
+from ..params import Param
+from ..space import GridND, cell_coord, load_grid, reach, row_range
+from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
+from ..uniforms import Uniforms
+from .. import rng
+from .base import Behavior
+from ..sdf import SDF3, DistanceGrid, sdf_info, sdf_info_values, sdf_normal, sdf_value
+from .fluid import UNI
+
+vec3 = ti.math.vec3
+
+# -- uniform block -------------------------------------------------------------
+U_SEP_R, U_ALI_R, U_COH_R, U_W_SEP, U_W_ALI, U_W_COH = 0, 1, 2, 3, 4, 5
+U_VMAX, U_VMIN, U_FMAX, U_AGIL, U_COSFOV, U_RMAX = 6, 7, 8, 9, 10, 11
+U_SEEK = 12          # target xyz, weight
+U_FLEE = 16          # target xyz, weight, radius
+U_ARRIVE = 21        # target xyz, weight, radius
+U_WANDER = 26        # weight, distance, radius, jitter
+U_WORLD = 30         # mode, lo xyz, hi xyz, weight, margin
+U_AVOID = 39         # weight, lookahead, has sdf, hard wall
+U_LOOK = 40
+U_SIZE, U_COLOR_BY, U_C0, U_C1 = 43, 44, 45, 48
+U_CRUISE = 60       # weight, speed
+U_SDF = 52           # 8 floats (fluid.sdf_info layout)
+U_LEN = 64
+
+WORLDS = ("open", "box", "wrap")
+COLOR_BY = ("none", "speed", "heading")
+
+
+@ti.func
+def truncate(v: vec3, m: ti.f32) -> vec3:
+    """v shortened to length m if longer (Reynolds' truncate)."""
+    out = v
+    l2 = v.dot(v)
+    if l2 > m * m:
+        out = v * (m / ti.sqrt(l2))
+    return out
+
+
+@ti.func
+def steer(desired: vec3, v: vec3, agility: ti.f32, fmax: ti.f32) -> vec3:
+    """Steering acceleration toward a desired velocity."""
+    return truncate(agility * (desired - v), fmax)
+
+
+@ti.func
+def toward(d: vec3, speed: ti.f32) -> vec3:
+    """d scaled to length ``speed`` (zero if d is zero)."""
+    out = vec3(0.0)
+    l2 = d.dot(d)
+    if l2 > 1e-24:
+        out = d * (speed / ti.sqrt(l2))
+    return out
+
+
+@ti.func
+def _u3(u: ti.template(), at: ti.template()) -> vec3:
+    return vec3(u[at], u[at + 1], u[at + 2])
+
+
+@ti.func
+def contain_steer(v: vec3, n: vec3, q: ti.f32, vmin: ti.f32, vmax: ti.f32, agility: ti.f32, fmax: ti.f32,
+                  side: vec3) -> vec3:
+    """Steering away from a wall of inward normal n with urgency q in [0, 1].
+
+    The desired heading is ``h + 2 q n`` (heading in, leaning toward the agent's own
+    ``side``, a per-agent random unit vector made perpendicular to h, so that head-on agents
+    turn too). A moving agent *turns* toward it: lateral acceleration
+    ``agility * |v| * angle`` (an angular rate, smooth as the angle closes: no bang-bang),
+    and slows down by at most ``q/2`` of its speed while heading in, never below
+    ``min_speed``; braking alone cannot save an agent that ``min_speed`` keeps going. An
+    agent at rest is pushed out along n. The sum is truncated to ``max_force``.
+    """
+    sp = v.norm()
+    a = vec3(0.0)
+    if sp < 1e-3:
+        a = truncate(agility * (n * (q * vmax) - v), fmax)
+    else:
+        h = v / sp
+        hn = h.dot(n)
+        sperp = side - side.dot(h) * h
+        d = h + (2.0 * q) * n + (0.3 * q * ti.max(0.0, -hn)) * sperp
+        dl = d.norm()
+        if dl > 1e-9:
+            d /= dl
+            lat = d - d.dot(h) * h
+            ll = lat.norm()
+            if ll > 1e-9:
+                ang = ti.atan2(ll, d.dot(h))
+                a += (lat / ll) * ti.min(fmax, agility * sp * ang)
+        target = ti.max(vmin, sp * (1.0 - 0.5 * q * ti.max(0.0, -hn)))
+        a += h * (agility * ti.min(target - sp, 0.0))
+        a = truncate(a, fmax)
+    return a
+
+
+@ti.func
+def sdf_direction(sdf: ti.template(), si: ti.template(), x: vec3, e: ti.f32) -> vec3:
+    """Unit gradient of the distance field by central differences of half-width ``e``
+    (wider than a cell: smooth across corners and the medial axis)."""
+    g = vec3(0.0)
+    for d in ti.static(range(3)):
+        off = vec3(0.0)
+        off[d] = e
+        g[d] = sdf_value(sdf, si, x + off) - sdf_value(sdf, si, x - off)
+    out = vec3(0.0, 1.0, 0.0)
+    if g.norm() > 1e-12:
+        out = g.normalized()
+    return out
+
+
+@ti.func
+def box_push(x: vec3, lo: vec3, hi: vec3, margin: ti.f32) -> vec3:
+    """Sum over axes of the (positive) depth into the margin band of the box walls, in margins."""
+    p = vec3(0.0)
+    for d in ti.static(range(3)):
+        if x[d] < lo[d] + margin:
+            p[d] += (lo[d] + margin - x[d]) / margin
+        if x[d] > hi[d] - margin:
+            p[d] -= (x[d] - hi[d] + margin) / margin
+    return p
+
+
+@ti.kernel
+def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wrow: ti.i32,
+                seed: ti.i32, serial: ti.template()):
+    """Steering of every rule into acc: a pure function of the state (priming is harmless)."""
+    g = load_grid(grid)
+    si = sdf_info(u, U_SDF)
+    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
+    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
+    coh_r2 = u[U_COH_R] * u[U_COH_R]
+    rmax = u[U_RMAX]
+    rmax2 = rmax * rmax
+    vmax, fmax, agil, cosf = u[U_VMAX], u[U_FMAX], u[U_AGIL], u[U_COSFOV]
+    vmin = u[U_VMIN]
+    cos2 = cosf * cosf
+    world = ti.cast(u[U_WORLD], ti.i32)
+    lo = _u3(u, U_WORLD + 1)
+    hi = _u3(u, U_WORLD + 4)
+    L = hi - lo
+    nsh = 27 if world == 2 else 1
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        xi = f3[POS, i]
+        vi = f3[VEL, i]
+        sp = vi.norm()
+        see_all = sp <= 1e-6 or cosf <= -1.0
+        hd = vec3(1.0, 0.0, 0.0)
+        if sp > 1e-6:
+            hd = vi / sp
+        sep = vec3(0.0)
+        ali = vec3(0.0)
+        coh = vec3(0.0)
+        nsep, nali, ncoh = 0.0, 0.0, 0.0
+        if rmax > 0.0:
+            for s in range(nsh):
+                sh = vec3(0.0)
+                ok = True
+                if nsh == 27:
+                    for d in ti.static(range(3)):
+                        o = (s // (3 ** d)) % 3 - 1
+                        if o == 1:
+                            ok = ok and xi[d] < lo[d] + rmax
+                            sh[d] = L[d]
+                        elif o == -1:
+                            ok = ok and xi[d] > hi[d] - rmax
+                            sh[d] = -L[d]
+                me = -1
+                if nsh == 1 or s == 13:
+                    me = i
+                if ok:
+                    xq = xi + sh
+                    c = cell_coord(xq, g)
+                    R = reach(rmax, g)
+                    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+                        b, e = row_range(cs, g, c, dy, dz, R)
+                        for j in range(b, e):
+                            # branch-free: whether a candidate is a neighbour is a coin toss
+                            # for the branch predictor; masks and an unconditional (streaming)
+                            # velocity load cost less than the mispredictions
+                            dv = f3[POS, j] - xq
+                            vj = f3[VEL, j]
+                            r2 = dv.dot(dv)
+                            dh = dv.dot(hd)
+                            # in the cone: dh >= cosf * |dv|, without the square root
+                            wide = (dh >= 0.0) | (dh * dh <= cos2 * r2)      # cosf < 0 (fov > 180)
+                            narrow = (dh >= 0.0) & (dh * dh >= cos2 * r2)    # cosf >= 0
+                            vis = ti.select(see_all | ti.select(cosf < 0.0, wide, narrow), 1.0, 0.0)
+                            vis = ti.select(j == me, 0.0, vis)                # not itself
+                            ms = ti.select((r2 < sep_r2) & (r2 > 1e-20), vis, 0.0)
+                            ma = ti.select(r2 < ali_r2, vis, 0.0)
+                            mc = ti.select(r2 < coh_r2, vis, 0.0)
+                            sep -= (ms / (r2 + 1e-30)) * dv
+                            ali += ma * vj
+                            coh += mc * dv
+                            nsep += ms
+                            nali += ma
+                            ncoh += mc
+        # containment first: its urgency q fades the other rules out (priority blending)
+        ac = vec3(0.0)
+        urgency = 0.0
+        probe = xi + vi * u[U_LOOK]
+        margin = u[U_WORLD + 8]
+        # urgency from the probe ahead, direction from where the agent is (a normal taken at
+        # the probe turns with the heading beyond convex corners and makes agents flip-flop)
+        if world == 1 and u[U_WORLD + 7] != 0.0:
+            p = box_push(probe, lo, hi, margin)
+            pl = p.norm()
+            if pl > 0.0:
+                q = ti.min(pl, 1.0)
+                urgency = q
+                pn = box_push(xi, lo, hi, margin + u[U_LOOK] * sp)
+                nrm = p / pl
+                if pn.norm() > 0.0:
+                    nrm = pn.normalized()
+                side = rng.unit3(i1[ID, i], 0, seed, 7)
+                ac += u[U_WORLD + 7] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+        if u[U_AVOID + 2] != 0.0 and u[U_AVOID] != 0.0:
+            phi = sdf_value(sdf, si, probe)
+            if phi < margin:
+                nrm = sdf_direction(sdf, si, xi, ti.max(0.5 * si.cell, 0.25 * margin))
+                q = ti.min(1.0, (margin - phi) / margin)
+                urgency = ti.max(urgency, q)
+                side = rng.unit3(i1[ID, i], 0, seed, 7)
+                ac += u[U_AVOID] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+        a = vec3(0.0)
+        # separation and cohesion are forces (Reynolds 1999 repulsion, 1987 flock centring),
+        # not velocity differences: they turn a flock without braking it
+        gain = agil * vmax
+        if nsep > 0.0:
+            a += u[U_W_SEP] * truncate((gain * u[U_SEP_R]) * sep, fmax)
+        if nali > 0.0:  # turn to the neighbours' mean heading, at the agent's own speed
+            a += u[U_W_ALI] * steer(toward(ali, sp), vi, agil, fmax)
+        if ncoh > 0.0:
+            a += u[U_W_COH] * truncate((gain / ti.max(u[U_COH_R], 1e-9) / ncoh) * coh, fmax)
+        # seek, flee, arrive
+        if u[U_SEEK + 3] != 0.0:
+            a += u[U_SEEK + 3] * steer(toward(_u3(u, U_SEEK) - xi, vmax), vi, agil, fmax)
+        if u[U_FLEE + 3] != 0.0:
+            e = xi - _u3(u, U_FLEE)
+            if e.dot(e) < u[U_FLEE + 4] * u[U_FLEE + 4]:
+                a += u[U_FLEE + 3] * steer(toward(e, vmax), vi, agil, fmax)
+        if u[U_ARRIVE + 3] != 0.0:
+            e = _u3(u, U_ARRIVE) - xi
+            dist = e.norm()
+            ramp = vmax * ti.min(1.0, dist / ti.max(u[U_ARRIVE + 4], 1e-9))
+            a += u[U_ARRIVE + 3] * steer(toward(e, ramp), vi, agil, fmax)
+        # cruise: keep flying at cruise_speed along the heading (speed control)
+        if u[U_CRUISE] != 0.0 and sp > 1e-6:
+            a += u[U_CRUISE] * truncate(agil * (u[U_CRUISE + 1] - sp) * hd, fmax)
+        # wander: toward a point on a sphere ahead (the point random-walks in after_step)
+        if u[U_WANDER] != 0.0:
+            w = f3[wrow, i]
+            if w.dot(w) < 0.5:  # not started yet: a random point of the sphere
+                w = rng.unit3(i1[ID, i], 0, seed, 2)
+            target = hd * u[U_WANDER + 1] + w * u[U_WANDER + 2]
+            a += u[U_WANDER] * steer(toward(target, vmax), vi, agil, fmax)
+        a = ac + (1.0 - urgency) * a
+        f3[ACC, i] += a
+
+
+@ti.kernel
+def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: ti.i32, step: ti.i32,
+                 seed: ti.i32, dt: ti.f32, serial: ti.template()):
+    """After the integrator: speed clamp, periodic wrap, hard SDF wall, size and color, and
+    the wander point's random walk on its unit sphere (a hash of id, step and seed)."""
+    si = sdf_info(u, U_SDF)
+    vmax, vmin = u[U_VMAX], u[U_VMIN]
+    world = ti.cast(u[U_WORLD], ti.i32)
+    lo = _u3(u, U_WORLD + 1)
+    hi = _u3(u, U_WORLD + 4)
+    L = hi - lo
+    hard = u[U_AVOID + 2] != 0.0 and u[U_AVOID + 3] != 0.0
+    size = u[U_SIZE]
+    cby = ti.cast(u[U_COLOR_BY], ti.i32)
+    c0 = _u3(u, U_C0)
+    c1 = _u3(u, U_C1)
+    wander = u[U_WANDER] != 0.0
+    step_len = u[U_WANDER + 3] * ti.sqrt(dt)
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        x = f3[POS, i]
+        v = f3[VEL, i]
+        if hard:
+            phi = sdf_value(sdf, si, x)
+            if phi < 0.0:
+                nrm = sdf_normal(sdf, si, x)
+                x -= phi * nrm
+                vn = v.dot(nrm)
+                if vn < 0.0:
+                    v -= vn * nrm
+        sp = v.norm()
+        if sp > vmax:
+            v *= vmax / sp
+        elif 0.0 < sp < vmin:
+            v *= vmin / sp
+        if world == 2:
+            for d in ti.static(range(3)):
+                if x[d] < lo[d] or x[d] >= hi[d]:
+                    x[d] = lo[d] + (x[d] - lo[d]) - L[d] * ti.floor((x[d] - lo[d]) / L[d])
+                    if x[d] >= hi[d]:  # rounding
+                        x[d] = lo[d]
+        f3[POS, i] = x
+        f3[VEL, i] = v
+        if wander:
+            w = f3[wrow, i]
+            if w.dot(w) < 0.5:
+                w = rng.unit3(i1[ID, i], 0, seed, 2)
+            w += step_len * rng.normal3(i1[ID, i], step, seed, 0)
+            if w.dot(w) < 1e-12:
+                w = rng.unit3(i1[ID, i], step, seed, 2)
+            f3[wrow, i] = w.normalized()
+        if size > 0.0 and f1[SIZE, i] <= 0.0:
+            f1[SIZE, i] = size
+        if cby == 1:
+            t = ti.min(1.0, v.norm() / ti.max(vmax, 1e-9))
+            f3[COLOR, i] = c0 + (c1 - c0) * t
+        elif cby == 2:
+            sp2 = v.norm()
+            if sp2 > 1e-9:
+                f3[COLOR, i] = 0.5 + 0.5 * v / sp2
+
+
+# -- signed distance fields ----------------------------------------------------------
+def box_distance(lo, hi, origin, cell: float, dims) -> np.ndarray:
+    """Numpy phi of the inside of a box (positive inside, exact signed distance), on grid nodes."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    axes = [origin[d] + cell * np.arange(dims[d]) for d in range(3)]
+    p = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    c, e = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    q = np.abs(p - c) - e
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(q.max(-1), 0.0)
+    return (-(outside + inside)).astype(np.float32)
+
+
+_DUMMY_SDF: dict = {}
+
+
+def _dummy_sdf():
+    if "sdf" not in _DUMMY_SDF:
+        _DUMMY_SDF["sdf"] = ti.ndarray(ti.f32, (2, 2, 2))
+    return _DUMMY_SDF["sdf"]
+
+
+class Flock(Behavior):
+    """Reynolds flocking and steering (separation, alignment, cohesion, seek, flee, arrive,
+    wander, containment), one grid-neighbour pass per step; steering goes into ``acc``."""
+
+    default_name = "flock"
+    reads = ("pos", "vel", "id")
+    writes = ("acc", "vel", "pos", "size", "color")
+    adds = {"wander": (3, (0.0, 0.0, 0.0))}
+
+    # Reynolds 1987
+    separation = Param(2.5, min=0.0, max=100.0, doc="weight of separation (steer away from close neighbours)")
+    separation_radius = Param(0.075, min=0.0, max=1e3, doc="neighbours closer than this push away")
+    alignment = Param(1.0, min=0.0, max=100.0, doc="weight of alignment (match neighbours' mean velocity)")
+    alignment_radius = Param(0.12, min=0.0, max=1e3, doc="neighbours within this are matched in velocity")
+    cohesion = Param(0.8, min=0.0, max=100.0, doc="weight of cohesion (steer to neighbours' centroid)")
+    cohesion_radius = Param(0.15, min=0.0, max=1e3, doc="neighbours within this attract to their centroid")
+    fov = Param(270.0, min=0.0, max=360.0, doc="field of view: full cone angle (degrees) around the velocity")
+    # steering limits
+    max_speed = Param(1.0, min=0.0, max=1e5, doc="top speed (units/s): desired speed of every rule, clamped after each step")
+    min_speed = Param(0.3, min=0.0, max=1e5, doc="birds never hover: speeds below this are raised after each step (0: off)")
+    cruise = Param(1.0, min=0.0, max=100.0, doc="weight of cruising: steer the speed toward cruise_speed")
+    cruise_speed = Param(0.8, min=0.0, max=1e5, doc="preferred speed (units/s): birds fly at it when the rules agree")
+    max_force = Param(2.0, min=0.0, max=1e6, doc="largest steering acceleration of one rule (units/s^2)")
+    agility = Param(4.0, min=0.0, max=1e4, doc="steering rate (1/s): acceleration = agility * (desired - velocity)")
+    # Reynolds 1999 steering behaviors
+    seek = Param(0.0, min=-100.0, max=100.0, doc="weight of seeking seek_target")
+    seek_target = Param((0.0, 0.0, 0.0), doc="point to seek (live: the mouse can move it)")
+    flee = Param(0.0, min=0.0, max=100.0, doc="weight of fleeing flee_target")
+    flee_target = Param((0.0, 0.0, 0.0), doc="point to flee from (a predator, the mouse)")
+    flee_radius = Param(0.5, min=0.0, max=1e6, doc="flee only within this distance of flee_target")
+    arrive = Param(0.0, min=0.0, max=100.0, doc="weight of arriving at arrive_target (seek that slows down)")
+    arrive_target = Param((0.0, 0.0, 0.0), doc="point to arrive at")
+    arrive_radius = Param(0.5, min=1e-6, max=1e6, doc="slowing distance of arrive: speed ramps down inside it")
+    wander = Param(0.0, min=0.0, max=100.0, doc="weight of wander (random, smooth changes of heading)")
+    wander_distance = Param(0.2, min=0.0, max=1e3, doc="distance of the wander sphere ahead of the agent")
+    wander_radius = Param(0.1, min=0.0, max=1e3, doc="radius of the wander sphere")
+    wander_jitter = Param(1.0, min=0.0, max=1e3, doc="random walk of the wander point on its unit sphere (1/sqrt(s))")
+    seed = Param(0, min=0, max=2 ** 31 - 1, doc="random seed of wander (same seed, same flight)")
+    # worlds and obstacles
+    world = Param("open", choices=WORLDS, doc="open; box: soft walls at the bounds; wrap: periodic bounds")
+    bounds_lo = Param((-1.0, -1.0, -1.0), doc="low corner of the world box (box and wrap worlds)")
+    bounds_hi = Param((1.0, 1.0, 1.0), doc="high corner of the world box (box and wrap worlds)")
+    contain = Param(2.0, min=0.0, max=100.0, doc="weight of steering back from the box walls")
+    margin = Param(0.2, min=1e-6, max=1e3, doc="walls and obstacles are felt within this distance of the probe")
+    lookahead = Param(0.3, min=0.0, max=100.0, doc="obstacles are probed this many seconds ahead (x + v * lookahead)")
+    avoid = Param(2.0, min=0.0, max=100.0, doc="weight of steering away from the distance field's walls and solids")
+    hard_wall = Param(True, doc="project agents that still end up inside a solid (phi < 0) back onto its surface")
+    # looks
+    size = Param(0.015, min=0.0, max=1e3, doc="render size given to agents whose size is 0")
+    color_by = Param("none", choices=COLOR_BY, doc="color row from speed (color_slow..color_fast) or heading; none keeps it")
+    color_slow = Param((0.15, 0.2, 0.35), min=0.0, max=100.0, doc="color at rest (color_by = speed)")
+    color_fast = Param((0.9, 0.85, 0.7), min=0.0, max=100.0, doc="color at max_speed (color_by = speed)")
+
+    def __init__(self, name=None, enabled=True, *, sdf=None, **params):
+        super().__init__(name, enabled, **params)
+        self.uniforms = Uniforms(U_LEN)
+        self._dirty = True
+        self._listeners.append(lambda _n, _v: self._mark())
+        self.sdf: DistanceGrid | None = None
+        self._steps = 0
+        self._space_bounds = None     # bounds this flock gave its space (wrap worlds)
+        if sdf is not None:
+            self.set_sdf(sdf)
+
+    def _mark(self):
+        self._dirty = True
+
+    def set_sdf(self, sdf, cell: float | None = None, bounds=None, margin: float = 0.1) -> None:
+        """Avoid the solids of a signed distance field (positive in free space); None removes it.
+
+        ``sdf``: a :class:`DistanceGrid`, ``(phi, origin, cell)``, an ``SDFGrid``, a
+        ``Boundaries`` or a shape of :mod:`isoflow.behaviors.boundary` (sampled on a grid of
+        ``cell``; see :meth:`DistanceGrid.of`).
+        """
+        self.sdf = None if sdf is None else DistanceGrid.of(sdf, cell=cell, bounds=bounds, margin=margin)
+        self._dirty = True
+
+    # -- the stage's questions --------------------------------------------------
+    def _radii(self):
+        r = [(self.separation, self.separation_radius), (self.alignment, self.alignment_radius),
+             (self.cohesion, self.cohesion_radius)]
+        return [rad for w, rad in r if w > 0 and rad > 0]
+
+    def neighbor_radius(self):
+        r = self._radii()
+        return max(r) if r else None
+
+    def length_scale(self):
+        return self.separation_radius if self.separation > 0 and self.separation_radius > 0 else None
+
+    def dt_limit(self, vmax, amax):
+        return 0.5 / self.agility if self.agility > 0 else math.inf
+
+    # -- uniforms ----------------------------------------------------------------
+    def _write_uniforms(self) -> None:
+        u = self.uniforms
+        r = self._radii()
+        u.set(U_SEP_R, [self.separation_radius, self.alignment_radius, self.cohesion_radius,
+                        self.separation, self.alignment, self.cohesion,
+                        self.max_speed, self.min_speed, self.max_force, self.agility,
+                        math.cos(math.radians(0.5 * self.fov)) if self.fov < 360.0 else -2.0,
+                        max(r) if r else 0.0])
+        u.set(U_SEEK, [*self.seek_target, self.seek])
+        u.set(U_FLEE, [*self.flee_target, self.flee, self.flee_radius])
+        u.set(U_ARRIVE, [*self.arrive_target, self.arrive, self.arrive_radius])
+        u.set(U_WANDER, [self.wander, self.wander_distance, self.wander_radius, self.wander_jitter])
+        lo, hi = self.bounds_lo, self.bounds_hi
+        if self.world != "open" and any(h <= l for l, h in zip(lo, hi)):
+            raise ParamError(f"{self.param_prefix}: bounds_lo {lo} .. bounds_hi {hi} must have hi > lo on every axis")
+        if self.world == "wrap" and r and min(h - l for l, h in zip(lo, hi)) < 2.0 * max(r):
+            raise ParamError(f"{self.param_prefix}: a wrap world must be at least twice the largest neighbour "
+                             f"radius ({max(r):g}) on every axis; got bounds {lo} .. {hi}")
+        u.set(U_WORLD, [WORLDS.index(self.world), *lo, *hi, self.contain, self.margin])
+        u.set(U_AVOID, [self.avoid, self.lookahead, 1.0 if self.sdf is not None else 0.0,
+                        1.0 if self.hard_wall else 0.0])
+        u.set(U_SIZE, [self.size, COLOR_BY.index(self.color_by), *self.color_slow, *self.color_fast])
+        u.set(U_CRUISE, [self.cruise, self.cruise_speed])
+        if self.sdf is not None:
+            u.set(U_SDF, self.sdf.info())
+        self._dirty = False
+
+    def _fit_space(self, sp) -> None:
+        """A wrap world fixes the grid of a space of its own (no per-step bounding box).
+
+        Only when the space has no bounds of its own and bins this swarm alone; undone
+        when the world stops wrapping. Takes effect from the next binning.
+        """
+        box = (tuple(self.bounds_lo), tuple(self.bounds_hi))
+        mine = self._space_bounds is not None and sp.bounds == self._space_bounds
+        if self.world == "wrap" and (sp.bounds is None or mine) and sp.swarms == [self.swarm]:
+            if sp.bounds != box:
+                sp.set_bounds(*box)
+                self._space_bounds = sp.bounds
+        elif mine:
+            sp.bounds = None
+            self._space_bounds = None
+
+    def _sdf_array(self):
+        return self.sdf.device if self.sdf is not None else _dummy_sdf()
+
+    def _step_counter(self) -> int:
+        st = self.stage
+        return st.substeps if st is not None else self._steps
+
+    # -- hooks ---------------------------------------------------------------------
+    def apply(self, dt: float) -> None:
+        s = self.swarm
+        if s.n == 0:
+            return
+        sp = s.space
+        if sp is None and self.neighbor_radius() is not None:
+            raise ParamError(f"flock {self.param_prefix!r}: swarm {s.name!r} is in no space; "
+                             f"create it with stage.swarm(..., space='space')")
+        if self._dirty:
+            self._write_uniforms()
+        u = self.uniforms.sync()
+        if sp is None:  # no neighbour rules: any grid works, nothing is searched
+            cs, grid = _dummy_grid()
+        else:
+            self._fit_space(sp)
+            cs, grid = sp.cell_start(s), sp.grid
+        _steer_pass(s.f3, s.i1, s.n, cs, grid, u, self._sdf_array(), s.attrs["wander"].row,
+                    rng.seed_of(self.seed), backend.serial(s.n, heavy=True))
+
+    def after_step(self, dt: float) -> None:
+        s = self.swarm
+        if s.n == 0:
+            return
+        if self._dirty:
+            self._write_uniforms()
+        _finish_pass(s.f3, s.f1, s.i1, s.n, self.uniforms.sync(), self._sdf_array(), s.attrs["wander"].row,
+                     self._step_counter(), rng.seed_of(self.seed), float(dt), backend.serial(s.n))
+        self._steps += 1
+
+
+_DUMMY_GRID: dict = {}
+
+
+def _dummy_grid():
+    if not _DUMMY_GRID:
+        g = ti.ndarray(ti.f32, 9)
+        g.from_numpy(np.array([0, 0, 0, 1e30, 1e-30, 1, 1, 1, 1], np.float32))
+        cs = ti.ndarray(ti.i32, 3)
+        cs.from_numpy(np.zeros(3, np.int32))
+        _DUMMY_GRID["v"] = (cs, g)
+    return _DUMMY_GRID["v"]
