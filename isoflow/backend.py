@@ -2,7 +2,8 @@
 
 ``cpu`` is the default (and what the tests use); ``gpu`` picks the best GPU
 backend Taichi finds, ``cuda``, ``vulkan``, ``metal`` and ``opengl`` name one.
-The environment variable ``ISOFLOW_ARCH`` sets the default.
+The environment variable ``ISOFLOW_ARCH`` sets the default; ``ISOFLOW_KERNEL_CACHE``
+names the folder of Taichi's offline kernel cache (default: Taichi's own).
 """
 from __future__ import annotations
 
@@ -37,8 +38,12 @@ def init(arch: str | None = None, *, seed: int = 0, debug: bool = False) -> str:
             raise IsoflowError(f"Taichi is already running on arch={_state['arch']!r}; "
                                f"cannot switch to {arch!r} in the same process")
         return arch
+    kw = {}
+    cache = os.environ.get("ISOFLOW_KERNEL_CACHE")
+    if cache:  # where Taichi keeps compiled kernels (the offline cache); bench uses a fresh one for "cold"
+        kw["offline_cache_file_path"] = cache
     ti.init(arch=_ti_arch(arch), default_fp=ti.f32, default_ip=ti.i32, random_seed=seed,
-            offline_cache=True, debug=debug, log_level=ti.WARN)
+            offline_cache=True, debug=debug, log_level=ti.WARN, **kw)
     got = ti.lang.impl.current_cfg().arch
     if arch not in ("cpu", "gpu") and got == ti.cpu:
         raise IsoflowError(f"arch = {arch!r} was asked for but Taichi fell back to the CPU; "

@@ -153,11 +153,128 @@ def part_scaling(args) -> None:
     print()
 
 
-def _optional(name: str):
-    try:
-        return __import__(f"isoflow.{name}", fromlist=["*"])
-    except ImportError:
-        return None
+def part_render(args) -> None:
+    from .render import benchmark
+    counts = (10_000,) if args.quick else (10_000, 100_000)
+    rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30)
+    print(_table(rows, list(rows[0])) if rows else "  (no figures)")
+    print()
+
+
+def part_memory(args) -> None:
+    """RSS growth of a long off-screen render of 10k particles moved by a force field."""
+    import tempfile
+
+    from . import Stage, behaviors as b
+    from .render import Camera, DrawList, RenderSettings, render_frames, rss_mb
+    from .render.ggui import vulkan_problem
+    frames = 300 if args.quick else 3000
+    rows = []
+    for backend in ("ggui", "raster"):
+        if backend == "ggui" and vulkan_problem() is not None:
+            rows.append({"backend": backend, "frames": 0, "note": "no Vulkan"})
+            continue
+        st = Stage(timestep="fixed", dt=1 / 30)
+        s = st.swarm("p", 10_000, space=None, size=0.01)
+        rng = np.random.default_rng(0)
+        s.add_points(rng.uniform(-1, 1, (10_000, 3)), rng.normal(0, 0.2, (10_000, 3)))
+        s.behave(b.Spring(stiffness=1.0))
+        settings = RenderSettings(width=1280, height=720, fps=30, backend=backend, preset="veryfast")
+        cam = Camera(position=(0.0, 0.5, 4.0), target=(0.0, 0.0, 0.0))
+        dl = DrawList()
+
+        def draw(i):
+            if i:
+                st.step(1 / 30)
+            dl.clear()
+            dl.particles(s, "velocity", {}, 1.0, None)
+            return dl
+
+        with tempfile.TemporaryDirectory() as tmp:
+            draw(0)
+            before = rss_mb()
+            t = time.perf_counter()
+            res = render_frames(Path(tmp) / "m.mp4", draw, cam, settings, frames=frames, progress=False)
+            sec = time.perf_counter() - t
+            rows.append({"backend": backend, "frames": res.frames, "fps": f"{res.frames / sec:.1f}",
+                         "RSS growth MB": f"{rss_mb() - before:+.1f}"})
+    print(_table(rows, ["backend", "frames", "fps", "RSS growth MB", "note"]))
+    print()
+
+
+def _steps_per_second(st, steps: int, dt=None) -> float:
+    import taichi as ti
+    ti.sync()
+    t = time.perf_counter()
+    for _ in range(steps):
+        st.substep(dt if dt is not None else st.stable_dt())
+    ti.sync()
+    return steps / (time.perf_counter() - t)
+
+
+def part_flock(args) -> None:
+    from . import Stage
+    from .behaviors.flock import Flock
+    n, L = (20_000, 2.5) if args.quick else (100_000, 4.0)
+    st = Stage(timestep="fixed", dt=1 / 60)
+    s = st.swarm("birds", n)
+    rng = np.random.default_rng(0)
+    s.add_points(rng.uniform(0, L, (n, 3)), rng.normal(0, 0.5, (n, 3)))
+    fl = Flock(world="wrap", bounds_lo=(0, 0, 0), bounds_hi=(L, L, L))
+    s.behave(fl)
+    st.prime()
+    for _ in range(5):
+        st.substep(1 / 60)
+    sps = _steps_per_second(st, 10 if args.quick else 20, 1 / 60)
+    off, _ = s.space.neighbor_lists(s, fl.cohesion_radius)
+    print(_table([{"agents": n, "neighbours (cohesion radius)": f"{off[-1] / n:.1f}", "steps/s": f"{sps:.1f}",
+                   "ms/step": f"{1e3 / sps:.1f}"}],
+                 ["agents", "neighbours (cohesion radius)", "steps/s", "ms/step"]))
+    print()
+
+
+def part_tap(args) -> None:
+    """A tap running into a jar holding ~45k agents (50k capacity: the oldest are recycled)."""
+    from . import Stage, behaviors as b
+    from .behaviors.boundary import Jar, WallWeights
+    from .behaviors.fluid import block_mass
+    s_, h = 0.025, 0.05
+    cap = 12_000 if args.quick else 50_000
+    st = Stage()
+    jar = Jar(1.0, 1.0)
+    st.space("space", bounds=((-0.1, -0.1, -0.1), (1.1, 1.8, 1.1)))
+    w = st.swarm("water", cap)
+    m = block_mass(1000.0, s_, h)
+    layers = int(0.9 * cap / 1600)
+    w.add_block(origin=(0.0, 0.0, 0.0), size=(1.0, layers * s_, 1.0), spacing=s_, mass=m)
+    tap = b.Emitter.tap(position=(0.5, 1.5, 0.5), direction=(0, -1, 0), nozzle_radius=0.06, speed=1.5,
+                        spacing=s_, mass=m)
+    w.behave(tap, b.Fluid(smoothing=h), b.Gravity(), WallWeights(jar))
+    st.prime()
+    for _ in range(5):
+        st.substep(st.stable_dt())
+    sps = _steps_per_second(st, 10 if args.quick else 30)
+    print(_table([{"agents": w.n, "capacity": cap, "steps/s": f"{sps:.1f}", "ms/step": f"{1e3 / sps:.1f}"}],
+                 ["agents", "capacity", "steps/s", "ms/step"]))
+    print()
+
+
+def part_startup(args) -> None:
+    """Seconds from `isoflow render` to its first frame written, cold and warm kernel cache."""
+    import tempfile
+    rows = []
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        env = dict(os.environ, ISOFLOW_KERNEL_CACHE=cache)
+        for label in ("cold cache", "warm cache"):
+            cmd = [sys.executable, "-m", "isoflow", "render", "two_drops", "--frames", "1", "--size", "640x360",
+                   "-q", "-o", str(Path(out) / "first.mp4")]
+            t = time.perf_counter()
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            sec = time.perf_counter() - t
+            rows.append({"start-up": label, "seconds": f"{sec:.1f}" if r.returncode == 0 else
+                         f"failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}"})
+    print(_table(rows, ["start-up", "seconds"]))
+    print()
 
 
 def main(args) -> int:

@@ -457,6 +457,14 @@ class Swarm:
         if self.stage is not None:
             self.stage._dirty = True
 
+    def median_mass(self) -> float:
+        """The median agent mass (cached until agents are added or changed from Python)."""
+        key = (self.version, self._next_id)
+        if getattr(self, "_mass_key", None) != key:
+            self._median_mass = float(np.median(self.get("mass"))) if self.n else 0.0
+            self._mass_key = key
+        return self._median_mass
+
     def kinetic_energy(self) -> float:
         v = self.get("vel").astype(np.float64)
         m = self.get("mass").astype(np.float64)

@@ -70,6 +70,9 @@ WallParams = ti.types.struct(dmax=ti.f32, inv_dd=ti.f32, nz=ti.i32, push_d=ti.f3
                              pgrad=ti.i32, friction=ti.f32)
 ZTAB = ti.types.ndarray(dtype=ti.f32, ndim=2)
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
+NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
+#: neighbours recorded per agent by the density pass for the force pass
+MAX_LISTED = 64
 ZR, ZG, ZV = 0, 1, 2
 
 
@@ -140,15 +143,44 @@ def _neighbour_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.templa
 
 
 @ti.func
-def _total(xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
-           k: ti.template(), fp: ti.template(), volume: ti.template(),
+def _density_and_list(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(),
+                      g: ti.template(), k: ti.template(), nbr: ti.template(), nn: ti.template()) -> ti.f32:
+    """eq. 6 over the fluid, recording the neighbours j != i for the force pass (at most
+    ``nbr.shape[1]``; the count is kept even beyond, and the force pass then scans the cells)."""
+    acc = 0.0
+    cnt = 0
+    cap = nbr.shape[1]
+    c = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_range(cs, g, c, dy, dz, R)
+        for j in range(b, e):
+            d = xi - f3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                acc += poly6(r2, k) * f1[MASS, j]
+                if j != i:
+                    if cnt < cap:
+                        nbr[i, cnt] = j
+                    cnt += 1
+    nn[i] = cnt
+    return acc
+
+
+@ti.func
+def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
+           k: ti.template(), fp: ti.template(), volume: ti.template(), nbr: ti.template(), nn: ti.template(),
            use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
            use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
            use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
            wp: ti.template()) -> ti.f32:
     """Density (eq. 6, and eq. 16's wall term) or, with ``volume``, the Shepard sum of volumes.
     Boundary and mirror particles count with the rest density in the volume sum."""
-    acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fp.rho0)
+    acc = 0.0
+    if ti.static(volume):
+        acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fp.rho0)
+    else:
+        acc = _density_and_list(i, xi, f3, f1, cs, g, k, nbr, nn)
     scale = 1.0 / fp.rho0 if ti.static(volume) else 1.0
     if ti.static(use_bp):
         acc += _neighbour_sum(xi, b3, b1, bcs, g, k, False, fp.rho0) * scale
@@ -161,7 +193,7 @@ def _total(xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g:
 
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  eos: ti.template(),
+                  eos: ti.template(), nbr: NBR, nn: IDX,
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
@@ -173,8 +205,8 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     wp = wall_params(u)
     ti.loop_config(serialize=serial)
     for i in range(n):
-        rho = _total(f3[POS, i], f3, f1, cs, g, k, fp, False, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
-                     use_ww, sdf, si, zt, wp)
+        rho = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
+                     use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         f1[DENSITY, i] = rho
         if ti.static(eos):
             f1[PRESSURE, i] = _eos(rho, fp)
@@ -182,7 +214,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
 
 @ti.kernel
 def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  out: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  out: ti.types.ndarray(dtype=ti.f32, ndim=1), nbr: NBR, nn: IDX,
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
@@ -195,8 +227,8 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     wp = wall_params(u)
     ti.loop_config(serialize=serial)
     for i in range(n):
-        vol = _total(f3[POS, i], f3, f1, cs, g, k, fp, True, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
-                     use_ww, sdf, si, zt, wp)
+        vol = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, True, nbr, nn, use_bp, b3, b1, bcs,
+                     use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
     ti.loop_config(serialize=serial)
     for i in range(n):
@@ -226,6 +258,25 @@ def _pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, skip_self: ti.templat
                 rj = x1[DENSITY, j]
                 ap += m * (pti + x1[PRESSURE, j] / (rj * rj)) * spiky_grad(d, rl, k)
                 av += (m / rj * viscosity_lap(rl, k)) * (x3[VEL, j] - vi)
+    return ap, av
+
+
+@ti.func
+def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.template(), f1: ti.template(),
+                      k: ti.template(), nbr: ti.template(), cnt: ti.i32):
+    """:func:`_pair_sums` over the neighbours the density pass recorded."""
+    ap = vec3(0.0)
+    av = vec3(0.0)
+    for t in range(cnt):
+        j = nbr[i, t]
+        d = xi - f3[POS, j]
+        r2 = d.dot(d)
+        if 0.0 < r2 < k.h2:
+            rl = ti.sqrt(r2)
+            m = f1[MASS, j]
+            rj = f1[DENSITY, j]
+            ap += m * (pti + f1[PRESSURE, j] / (rj * rj)) * spiky_grad(d, rl, k)
+            av += (m / rj * viscosity_lap(rl, k)) * (f3[VEL, j] - vi)
     return ap, av
 
 
@@ -263,7 +314,7 @@ def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.te
 
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                nbr: NBR, nn: IDX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
     g = load_grid(grid)
@@ -278,7 +329,12 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
         vi = f3[VEL, i]
         rhoi = f1[DENSITY, i]
         pti = f1[PRESSURE, i] / (rhoi * rhoi)
-        ap, av = _pair_sums(xi, vi, pti, i, True, f3, f1, cs, g, k)
+        ap, av = vec3(0.0), vec3(0.0)
+        cnt = nn[i]
+        if cnt <= nbr.shape[1]:
+            ap, av = _listed_pair_sums(xi, vi, pti, i, f3, f1, k, nbr, cnt)
+        else:   # more neighbours than the list holds (a compressed spot): scan the cells
+            ap, av = _pair_sums(xi, vi, pti, i, True, f3, f1, cs, g, k)
         extra = vec3(0.0)
         if ti.static(use_bp):
             bap, bav, blj = _boundary_sums(xi, vi, pti, b3, b1, bcs, g, k, bp)
@@ -359,6 +415,8 @@ class Fluid(Behavior):
     def __init__(self, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
         self._rho = None
+        self._nbr = None
+        self._nn = None
         self._gkey = None
         self._gfactor = 1.0
         self.uniforms = Uniforms(U_SIZE)
@@ -403,7 +461,7 @@ class Fluid(Behavior):
         """
         if not self.gradient_correction or self.swarm is None or self.swarm.n == 0:
             return 1.0
-        m = float(np.median(self.swarm.get("mass")))
+        m = self.swarm.median_mass()
         key = (round(self.smoothing, 12), round(m, 15), round(self.rest_density, 9))
         if key != self._gkey:
             s = (m / self.rest_density) ** (1.0 / 3.0)
@@ -450,14 +508,18 @@ class Fluid(Behavior):
         cs = sp.cell_start(s)
         serial = backend.serial(s.n, heavy=True)
         shepard = bool(self.normalize_density)
-        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, *bp, *mp, *ww)
+        if self._nbr is None or self._nbr.shape[0] < s.capacity:
+            self._nbr = ti.ndarray(ti.i32, (s.capacity, MAX_LISTED))
+            self._nn = ti.ndarray(ti.i32, s.capacity)
+        nbr, nn = self._nbr, self._nn
+        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, nbr, nn, *bp, *mp, *ww)
         if shepard:
             if self._rho is None or self._rho.shape[0] < s.capacity:
                 self._rho = ti.ndarray(ti.f32, s.capacity)
-            _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, *bp, *mp, *ww)
+            _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, nbr, nn, *bp, *mp, *ww)
         for b in boundaries:
             b.after_density(self)
-        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, *bp, *mp, *ww)
+        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, nbr, nn, *bp, *mp, *ww)
         for b in boundaries:
             b.after_forces(self, dt)
 

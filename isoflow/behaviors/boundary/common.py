@@ -34,5 +34,5 @@ def fluid_spacing(fluid) -> float:
     s = fluid.swarm
     if s.n == 0:
         return 0.5 * fluid.smoothing
-    m = float(np.median(s.get("mass")))
+    m = s.median_mass()
     return (m / fluid.rest_density) ** (1.0 / 3.0)

@@ -111,7 +111,7 @@ class VirtualParticles(FluidBoundary):
         s = self.boundary_spacing(fluid)
         sf = fluid_spacing(fluid)
         layers = self.layer_count(fluid)
-        m_fluid = float(np.median(self.swarm.get("mass"))) if self.swarm.n else fluid.rest_density * sf ** 3
+        m_fluid = self.swarm.median_mass() if self.swarm.n else fluid.rest_density * sf ** 3
         key = (round(s, 9), layers, round(m_fluid, 12))
         if key == self._built_for:
             return
