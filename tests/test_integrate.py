@@ -87,3 +87,51 @@ def test_gravity_is_folded_into_the_kick():
     v = s.velocities[0, 1]
     st.substep(0.01)
     assert s.velocities[0, 1] == pytest.approx(v)
+
+
+def test_behavior_stack_runs_in_order_and_changes_live():
+    from isoflow.behaviors.base import Behavior
+
+    calls = []
+
+    class Mark(Behavior):
+        def apply(self, dt):
+            calls.append(self.name)
+
+    st = Stage(timestep="fixed", dt=0.01)
+    s = st.swarm("p", 4, space=None)
+    s.add_points([[0.0, 0.0, 0.0]])
+    s.behave(Mark(name="a"), Mark(name="b"), Mark(name="c"))
+    assert s.behaviors.names() == ["a", "b", "c"]
+    st.substep(0.01)
+    calls.clear()
+    st.substep(0.01)
+    assert calls == ["a", "b", "c"]
+    s.behaviors.move("c", 0)
+    s.behaviors.disable("a")
+    calls.clear()
+    st.substep(0.01)
+    assert calls == ["c", "b"]
+    s.behaviors.remove("b")
+    s.behaviors.enable("a")
+    calls.clear()
+    st.substep(0.01)
+    assert calls == ["c", "a"]
+    with pytest.raises(Exception, match=r"no behavior 'x'"):
+        s.behaviors["x"]
+
+
+def test_a_behavior_needing_a_missing_parameter_fails_clearly():
+    from isoflow.behaviors.base import Behavior
+
+    class Hungry(Behavior):
+        reads = ("hunger",)
+
+    st = Stage()
+    s = st.swarm("p", 4, space=None)
+    with pytest.raises(Exception, match=r"needs swarm parameter\(s\) hunger"):
+        s.behave(Hungry())
+    s.add_param("hunger", 1, 0.5)
+    s.behave(Hungry())
+    s.add_points([[0.0, 0.0, 0.0]])
+    assert s.get("hunger")[0] == pytest.approx(0.5)

@@ -71,6 +71,7 @@ WallParams = ti.types.struct(dmax=ti.f32, inv_dd=ti.f32, nz=ti.i32, push_d=ti.f3
 ZTAB = ti.types.ndarray(dtype=ti.f32, ndim=2)
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
 NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
+AUX = ti.types.ndarray(dtype=vec3, ndim=1)
 #: neighbours recorded per agent by the density pass for the force pass
 MAX_LISTED = 64
 ZR, ZG, ZV = 0, 1, 2
@@ -193,7 +194,7 @@ def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
 
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  eos: ti.template(), nbr: NBR, nn: IDX,
+                  eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
@@ -209,12 +210,14 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
                      use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         f1[DENSITY, i] = rho
         if ti.static(eos):
-            f1[PRESSURE, i] = _eos(rho, fp)
+            pr = _eos(rho, fp)
+            f1[PRESSURE, i] = pr
+            aux[i] = _aux(f1[MASS, i], rho, pr)
 
 
 @ti.kernel
 def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  out: ti.types.ndarray(dtype=ti.f32, ndim=1), nbr: NBR, nn: IDX,
+                  out: ti.types.ndarray(dtype=ti.f32, ndim=1), nbr: NBR, nn: IDX, aux: AUX,
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
@@ -232,8 +235,10 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
         out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
     ti.loop_config(serialize=serial)
     for i in range(n):
+        pr = _eos(out[i], fp)
         f1[DENSITY, i] = out[i]
-        f1[PRESSURE, i] = _eos(out[i], fp)
+        f1[PRESSURE, i] = pr
+        aux[i] = _aux(f1[MASS, i], out[i], pr)
 
 
 @ti.func
@@ -262,10 +267,18 @@ def _pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, skip_self: ti.templat
 
 
 @ti.func
-def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.template(), f1: ti.template(),
+def _aux(m: ti.f32, rho: ti.f32, p: ti.f32) -> vec3:
+    """What the force pass needs of a neighbour: m, m p / rho^2, m / rho (no divisions there)."""
+    return vec3(m, m * p / (rho * rho), m / rho)
+
+
+@ti.func
+def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.template(), aux: ti.template(),
                       k: ti.template(), nbr: ti.template(), cnt: ti.i32):
-    """:func:`_pair_sums` over the neighbours the density pass recorded."""
-    ap = vec3(0.0)
+    """:func:`_pair_sums` over the neighbours the density pass recorded, with their ``aux``:
+    sum m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W = (p_i/rho_i^2) sum m_j grad W + sum (m_j p_j/rho_j^2) grad W."""
+    sm = vec3(0.0)
+    sp = vec3(0.0)
     av = vec3(0.0)
     for t in range(cnt):
         j = nbr[i, t]
@@ -273,11 +286,12 @@ def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.templat
         r2 = d.dot(d)
         if 0.0 < r2 < k.h2:
             rl = ti.sqrt(r2)
-            m = f1[MASS, j]
-            rj = f1[DENSITY, j]
-            ap += m * (pti + f1[PRESSURE, j] / (rj * rj)) * spiky_grad(d, rl, k)
-            av += (m / rj * viscosity_lap(rl, k)) * (f3[VEL, j] - vi)
-    return ap, av
+            a = aux[j]
+            gw = spiky_grad(d, rl, k)
+            sm += a[0] * gw
+            sp += a[1] * gw
+            av += (a[2] * viscosity_lap(rl, k)) * (f3[VEL, j] - vi)
+    return pti * sm + sp, av
 
 
 @ti.func
@@ -314,7 +328,7 @@ def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.te
 
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                nbr: NBR, nn: IDX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
     g = load_grid(grid)
@@ -332,7 +346,7 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
         ap, av = vec3(0.0), vec3(0.0)
         cnt = nn[i]
         if cnt <= nbr.shape[1]:
-            ap, av = _listed_pair_sums(xi, vi, pti, i, f3, f1, k, nbr, cnt)
+            ap, av = _listed_pair_sums(xi, vi, pti, i, f3, aux, k, nbr, cnt)
         else:   # more neighbours than the list holds (a compressed spot): scan the cells
             ap, av = _pair_sums(xi, vi, pti, i, True, f3, f1, cs, g, k)
         extra = vec3(0.0)
@@ -417,6 +431,7 @@ class Fluid(Behavior):
         self._rho = None
         self._nbr = None
         self._nn = None
+        self._aux = None
         self._gkey = None
         self._gfactor = 1.0
         self.uniforms = Uniforms(U_SIZE)
@@ -511,15 +526,16 @@ class Fluid(Behavior):
         if self._nbr is None or self._nbr.shape[0] < s.capacity:
             self._nbr = ti.ndarray(ti.i32, (s.capacity, MAX_LISTED))
             self._nn = ti.ndarray(ti.i32, s.capacity)
-        nbr, nn = self._nbr, self._nn
-        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, nbr, nn, *bp, *mp, *ww)
+            self._aux = ti.Vector.ndarray(3, ti.f32, s.capacity)
+        nbr, nn, aux = self._nbr, self._nn, self._aux
+        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, nbr, nn, aux, *bp, *mp, *ww)
         if shepard:
             if self._rho is None or self._rho.shape[0] < s.capacity:
                 self._rho = ti.ndarray(ti.f32, s.capacity)
-            _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, nbr, nn, *bp, *mp, *ww)
+            _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, nbr, nn, aux, *bp, *mp, *ww)
         for b in boundaries:
             b.after_density(self)
-        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, nbr, nn, *bp, *mp, *ww)
+        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, nbr, nn, aux, *bp, *mp, *ww)
         for b in boundaries:
             b.after_forces(self, dt)
 
