@@ -19,7 +19,6 @@ Parts (``--only``):
 """
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys

@@ -43,6 +43,13 @@ def _finite3(v: vec3) -> ti.i32:
 
 
 @ti.func
+def _reset_stats(stats: ti.template()):
+    stats[VMAX2] = 0.0
+    stats[AMAX2] = 0.0
+    stats[NONFINITE] = 0.0
+
+
+@ti.func
 def _accumulate_stats(x: vec3, v: vec3, a: vec3, stats: ti.template()):
     if _finite3(x) and _finite3(v) and _finite3(a):
         ti.atomic_max(stats[VMAX2], v.dot(v))
@@ -68,9 +75,7 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
                   stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Second half kick; keeps ``acc`` for the next step's first kick; ages agents."""
     g = vec3(gx, gy, gz)
-    stats[VMAX2] = 0.0
-    stats[AMAX2] = 0.0
-    stats[NONFINITE] = 0.0
+    _reset_stats(stats)
     ti.loop_config(serialize=serial)
     for i in range(n):
         a = f3[ACC, i] + g
@@ -86,9 +91,7 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
                           stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """v += a dt; x += v dt; clears ``acc``; ages agents."""
     g = vec3(gx, gy, gz)
-    stats[VMAX2] = 0.0
-    stats[AMAX2] = 0.0
-    stats[NONFINITE] = 0.0
+    _reset_stats(stats)
     ti.loop_config(serialize=serial)
     for i in range(n):
         a = f3[ACC, i] + g
@@ -107,9 +110,7 @@ def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS
             serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Stats of the current state without stepping (before the first step)."""
     g = vec3(gx, gy, gz)
-    stats[VMAX2] = 0.0
-    stats[AMAX2] = 0.0
-    stats[NONFINITE] = 0.0
+    _reset_stats(stats)
     ti.loop_config(serialize=serial)
     for i in range(n):
         _accumulate_stats(f3[POS, i], f3[VEL, i], f3[ACC, i] + g, stats)

@@ -277,7 +277,6 @@ def snapshot(sketch, sketch_ref: str, description: str = "", baseline: dict | No
     preset gives the same parameters. A behavior parameter linked to a sketch
     parameter (and equal to it) is left to the link.
     """
-    import tomli_w  # noqa: F401  (checked here so a missing package fails before writing)
     data: dict[str, Any] = {"sketch": sketch_ref}
     if description:
         data["description"] = description

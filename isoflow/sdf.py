@@ -56,9 +56,9 @@ def sdf_value(sdf: ti.template(), s: ti.template(), x: vec3) -> ti.f32:
 
 
 @ti.func
-def sdf_normal(sdf: ti.template(), s: ti.template(), x: vec3) -> vec3:
-    """Unit gradient of the distance field (points into the fluid's free space)."""
-    e = 0.5 * s.cell
+def sdf_direction(sdf: ti.template(), s: ti.template(), x: vec3, e: ti.f32) -> vec3:
+    """Unit gradient of the distance field by central differences of half-width ``e``
+    (wider than a cell: smooth across corners and the medial axis); +y where it vanishes."""
     g = vec3(0.0)
     for d in ti.static(range(3)):
         off = vec3(0.0)
@@ -70,6 +70,11 @@ def sdf_normal(sdf: ti.template(), s: ti.template(), x: vec3) -> vec3:
         n = g / ln
     return n
 
+
+@ti.func
+def sdf_normal(sdf: ti.template(), s: ti.template(), x: vec3) -> vec3:
+    """The wall normal at ``x``: the field's unit gradient at half a cell (points into free space)."""
+    return sdf_direction(sdf, s, x, 0.5 * s.cell)
 
 
 class DistanceGrid:

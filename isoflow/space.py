@@ -33,7 +33,6 @@ Several swarms can share a space (fluid with boundary particles, a flock with
 a fluid): they are binned on the same grid, each with its own cell ranges.
 """
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable
 
-import numpy as np
 import taichi as ti
 
 from . import backend

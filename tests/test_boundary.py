@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from isoflow import GeometryError, Stage, behaviors as b
-from isoflow.behaviors.boundary import METHODS, Boundaries, Box, Jar, Mesh, MirrorParticles, Sphere, WallWeights
+from isoflow.behaviors.boundary import METHODS, Boundaries, Box, Jar, Mesh, Sphere, WallWeights
 from isoflow.behaviors.fluid import Fluid, block_mass
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -79,7 +79,7 @@ def test_listings(capsys):
     assert "[two_drops]" in lines["two_drops_splash"] and "splash" in lines["two_drops_splash"]
     assert "two_drops_stick" in lines
     rc, out2, _ = run_main(capsys, "presets", "two_drops")
-    assert rc == 0 and out2 == out
+    assert rc == 0 and out2.splitlines() == [ln for ln in out.splitlines() if "[two_drops]" in ln]
     rc, out, err = run_main(capsys, "presets", "two_drop")
     assert rc == 1 and last_line(err) == "isoflow: error: sketch 'two_drop' not found; did you mean 'two_drops'?"
     rc, out, _ = run_main(capsys, "shaders")

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from isoflow import Stage, behaviors as b
+from isoflow import Stage
 from isoflow.behaviors.fluid import Fluid, _force_pass, block_mass, lattice_density
 from isoflow.kernels import poly6_at_zero
 
@@ -65,7 +65,6 @@ def test_block_at_rest_with_tait_stays_at_rest(clamp, normalize, ke_max):
     f.add_block(origin=(0, 0, 0), size=0.5, spacing=s, mass=block_mass(1000.0, s, h), jitter=0.02)
     f.behave(Fluid(smoothing=h, eos="tait", stiffness=50000.0, viscosity=2.0, clamp_pressure=clamp,
                    normalize_density=normalize))
-    x0 = f.positions.copy()
     kes = []
     for _ in range(60):  # 2 s of 1/30 s frames
         st.step(1 / 30)

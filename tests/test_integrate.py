@@ -1,7 +1,6 @@
 """Integrators (seed section 3.3) on a harmonic oscillator; adaptive substeps."""
 import math
 
-import numpy as np
 import pytest
 
 from isoflow import Stage, behaviors as b

@@ -76,7 +76,7 @@ from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .. import rng
 from .base import Behavior
-from ..sdf import SDF3, DistanceGrid, sdf_info, sdf_info_values, sdf_normal, sdf_value
+from ..sdf import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
 from .fluid import UNI
 
 vec3 = ti.math.vec3
@@ -168,21 +168,6 @@ def contain_steer(v: vec3, n: vec3, q: ti.f32, vmin: ti.f32, vmax: ti.f32, agili
 
 
 @ti.func
-def sdf_direction(sdf: ti.template(), si: ti.template(), x: vec3, e: ti.f32) -> vec3:
-    """Unit gradient of the distance field by central differences of half-width ``e``
-    (wider than a cell: smooth across corners and the medial axis)."""
-    g = vec3(0.0)
-    for d in ti.static(range(3)):
-        off = vec3(0.0)
-        off[d] = e
-        g[d] = sdf_value(sdf, si, x + off) - sdf_value(sdf, si, x - off)
-    out = vec3(0.0, 1.0, 0.0)
-    if g.norm() > 1e-12:
-        out = g.normalized()
-    return out
-
-
-@ti.func
 def box_push(x: vec3, lo: vec3, hi: vec3, margin: ti.f32) -> vec3:
     """Sum over axes of the (positive) depth into the margin band of the box walls, in margins."""
     p = vec3(0.0)
@@ -204,7 +189,6 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
     ali_r2 = u[U_ALI_R] * u[U_ALI_R]
     coh_r2 = u[U_COH_R] * u[U_COH_R]
     rmax = u[U_RMAX]
-    rmax2 = rmax * rmax
     vmax, fmax, agil, cosf = u[U_VMAX], u[U_FMAX], u[U_AGIL], u[U_COSFOV]
     vmin = u[U_VMIN]
     cos2 = cosf * cosf

@@ -7,17 +7,15 @@ velocity scaled by ``1 - friction``. This is a constraint, not SPH: the seed's
 three fluid methods are :mod:`virtual_particles`, :mod:`mirror_particles` and
 :mod:`wall_weight`.
 """
-import numpy as np
 import taichi as ti
 
-from ...errors import GeometryError
 from ...params import Param
 from ...swarm import ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..base import Behavior
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import U_SDF
-from .common import as_boundaries
+from .common import as_boundaries, geometry_of
 
 
 @ti.kernel
@@ -60,13 +58,7 @@ class Collide(Behavior):
         self._u = Uniforms(48)
 
     def _geometry(self):
-        if self.geometry is not None:
-            return self.geometry
-        sk = getattr(self.stage, "sketch", None)
-        if sk is not None and sk._boundaries:
-            return sk.boundaries()
-        raise GeometryError(f"{self.param_prefix}: no geometry: give Collide(container) or add containers "
-                            f"to the sketch with self.container(...)")
+        return geometry_of(self)
 
     def after_step(self, dt: float) -> None:
         from ... import backend

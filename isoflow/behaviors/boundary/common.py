@@ -1,6 +1,4 @@
 """Helpers shared by the boundary methods."""
-import numpy as np
-
 from ...errors import GeometryError
 
 
@@ -36,3 +34,14 @@ def fluid_spacing(fluid) -> float:
         return 0.5 * fluid.smoothing
     m = s.median_mass()
     return (m / fluid.rest_density) ** (1.0 / 3.0)
+
+
+def geometry_of(behavior):
+    """The boundaries a boundary behavior acts on: its own, or the sketch's containers."""
+    if behavior.geometry is not None:
+        return behavior.geometry
+    sk = getattr(behavior.stage, "sketch", None)
+    if sk is not None and sk._boundaries:
+        return sk.boundaries()
+    raise GeometryError(f"{behavior.param_prefix}: no geometry: give {type(behavior).__name__}(container) or "
+                        f"add containers to the sketch with self.container(...)")

@@ -37,12 +37,25 @@ import taichi as ti
 
 from ...errors import GeometryError
 from ...params import Param
-from ...swarm import ACC, AGE, DENSITY, ID, IDX, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
+from ...swarm import ACC, AGE, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
 from ..fluid import Fluid, FluidBoundary
-from .common import as_boundaries, fluid_of, fluid_spacing
+from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 MAX_PLANES = 16
 PLANES = ti.types.ndarray(dtype=ti.f32, ndim=2)
+
+
+@ti.func
+def _wall(planes: ti.template(), p: ti.i32, x: ti.math.vec3, pad: ti.f32):
+    """Signed distance of ``x`` to wall ``p`` and whether the wall's rectangle (padded) covers it."""
+    o = ti.math.vec3(planes[p, 0], planes[p, 1], planes[p, 2])
+    nrm = ti.math.vec3(planes[p, 3], planes[p, 4], planes[p, 5])
+    eu = ti.math.vec3(planes[p, 6], planes[p, 7], planes[p, 8])
+    ev = ti.math.vec3(planes[p, 9], planes[p, 10], planes[p, 11])
+    a = (x - o).dot(eu)
+    b = (x - o).dot(ev)
+    covered = planes[p, 12] - pad <= a <= planes[p, 14] + pad and planes[p, 13] - pad <= b <= planes[p, 15] + pad
+    return (x - o).dot(nrm), nrm, covered
 
 
 @ti.kernel
@@ -53,15 +66,7 @@ def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, 
         x = f3[POS, i]
         k = 0
         for p in range(nplanes):
-            o = ti.math.vec3(planes[p, 0], planes[p, 1], planes[p, 2])
-            nrm = ti.math.vec3(planes[p, 3], planes[p, 4], planes[p, 5])
-            eu = ti.math.vec3(planes[p, 6], planes[p, 7], planes[p, 8])
-            ev = ti.math.vec3(planes[p, 9], planes[p, 10], planes[p, 11])
-            d = (x - o).dot(nrm)
-            a = (x - o).dot(eu)
-            b = (x - o).dot(ev)
-            covered = planes[p, 12] - cutoff <= a <= planes[p, 14] + cutoff and \
-                planes[p, 13] - cutoff <= b <= planes[p, 15] + cutoff
+            d, nrm, covered = _wall(planes, p, x, cutoff)
             if 0.0 <= d < cutoff and covered and k < per:
                 slot = per * i + k
                 m3[POS, slot] = x - 2.0 * d * nrm
@@ -87,15 +92,9 @@ def _mirror_repulsion(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, r0: t
         x = f3[POS, i]
         a = ti.math.vec3(0.0)
         for p in range(nplanes):
-            o = ti.math.vec3(planes[p, 0], planes[p, 1], planes[p, 2])
-            nrm = ti.math.vec3(planes[p, 3], planes[p, 4], planes[p, 5])
-            eu = ti.math.vec3(planes[p, 6], planes[p, 7], planes[p, 8])
-            ev = ti.math.vec3(planes[p, 9], planes[p, 10], planes[p, 11])
-            d = (x - o).dot(nrm)
-            ua = (x - o).dot(eu)
-            vb = (x - o).dot(ev)
+            d, nrm, covered = _wall(planes, p, x, 0.0)
             r = 2.0 * ti.max(d, 0.25 * r0)   # capped at r0/2 like the type I repulsion
-            if 2.0 * d < r0 and planes[p, 12] <= ua <= planes[p, 14] and planes[p, 13] <= vb <= planes[p, 15]:
+            if 2.0 * d < r0 and covered:
                 q2 = (r0 / r) * (r0 / r)
                 q4 = q2 * q2
                 a += D * (q4 * q4 * q4 - q4) / r * nrm
@@ -133,13 +132,7 @@ class MirrorParticles(FluidBoundary):
         self._nplanes = 0
 
     def _geometry(self):
-        if self.geometry is not None:
-            return self.geometry
-        sk = getattr(self.stage, "sketch", None)
-        if sk is not None and sk._boundaries:
-            return sk.boundaries()
-        raise GeometryError(f"{self.param_prefix}: no geometry: give MirrorParticles(container) or add "
-                            f"containers to the sketch with self.container(...)")
+        return geometry_of(self)
 
     def _setup(self, fluid: Fluid) -> None:
         s = self.swarm

@@ -56,7 +56,7 @@ import numpy as np
 from ...errors import GeometryError
 from ...params import Param
 from ..fluid import Fluid, FluidBoundary, U_BD
-from .common import as_boundaries, fluid_of, fluid_spacing
+from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 
 class VirtualParticles(FluidBoundary):
@@ -82,13 +82,7 @@ class VirtualParticles(FluidBoundary):
         self._built_for = None
 
     def _geometry(self):
-        if self.geometry is not None:
-            return self.geometry
-        sk = getattr(self.stage, "sketch", None)
-        if sk is not None and sk._boundaries:
-            return sk.boundaries()
-        raise GeometryError(f"{self.param_prefix}: no geometry: give VirtualParticles(container) or add "
-                            f"containers to the sketch with self.container(...)")
+        return geometry_of(self)
 
     def boundary_spacing(self, fluid: Fluid) -> float:
         return self.spacing if self.spacing > 0 else 0.5 * fluid_spacing(fluid)

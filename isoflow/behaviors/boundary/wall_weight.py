@@ -41,12 +41,11 @@ import math
 import numpy as np
 import taichi as ti
 
-from ...errors import GeometryError, ParamError
 from ...params import Param
 from ...swarm import ND3, POS, VEL
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
-from .common import as_boundaries, fluid_of, fluid_spacing
+from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 NZ = 64
 
@@ -130,13 +129,7 @@ class WallWeights(FluidBoundary):
             pass  # the sketch's containers are used at the first step
 
     def _geometry(self):
-        if self.geometry is not None:
-            return self.geometry
-        sk = getattr(self.stage, "sketch", None)
-        if sk is not None and sk._boundaries:
-            return sk.boundaries()
-        raise GeometryError(f"{self.param_prefix}: no geometry: give WallWeights(container) or add "
-                            f"containers to the sketch with self.container(...)")
+        return geometry_of(self)
 
     def _spacing(self, fluid: Fluid) -> float:
         return self.spacing if self.spacing > 0 else fluid_spacing(fluid)
