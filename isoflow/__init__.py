@@ -5,7 +5,12 @@ a :class:`Swarm` is a set of Taichi arrays, an agent an index into them, a
 parameter a named row, a behavior a kernel pass over the whole swarm, a space a
 grid that bins swarms for neighbour search.
 """
-from .backend import init
+import os as _os
+
+# quiet Taichi's banner at import (ENABLE_TAICHI_HEADER_PRINT=1 shows it again)
+_os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+
+from .backend import init  # noqa: E402
 from .errors import (GeometryError, IsoflowError, ParamError, PresetError, RenderError, SimulationBlowUp,
                      SketchError)
 from .params import Param

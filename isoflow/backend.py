@@ -7,6 +7,8 @@ names the folder of Taichi's offline kernel cache (default: Taichi's own).
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 
 import taichi as ti
@@ -42,8 +44,9 @@ def init(arch: str | None = None, *, seed: int = 0, debug: bool = False) -> str:
     cache = os.environ.get("ISOFLOW_KERNEL_CACHE")
     if cache:  # where Taichi keeps compiled kernels (the offline cache); bench uses a fresh one for "cold"
         kw["offline_cache_file_path"] = cache
-    ti.init(arch=_ti_arch(arch), default_fp=ti.f32, default_ip=ti.i32, random_seed=seed,
-            offline_cache=True, debug=debug, log_level=ti.WARN, **kw)
+    with contextlib.redirect_stdout(io.StringIO()):  # Taichi prints "[Taichi] Starting on arch=..."
+        ti.init(arch=_ti_arch(arch), default_fp=ti.f32, default_ip=ti.i32, random_seed=seed,
+                offline_cache=True, debug=debug, log_level=ti.WARN, **kw)
     got = ti.lang.impl.current_cfg().arch
     if arch not in ("cpu", "gpu") and got == ti.cpu:
         raise IsoflowError(f"arch = {arch!r} was asked for but Taichi fell back to the CPU; "

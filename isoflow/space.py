@@ -277,12 +277,15 @@ class GridSpace:
             the swarms' bounding box every step.
         max_cells: cap on the number of cells (the cell size grows beyond it).
         name: for messages.
+        cells_per_radius: cells across the largest search radius (1: 3x3x3 cells are
+            searched; 2: 5x5x5 smaller cells, fewer candidates, more rows).
     """
 
     def __init__(self, cell_size: float | None = None, bounds=None, max_cells: int = 1 << 21,
-                 name: str = "space"):
+                 name: str = "space", cells_per_radius: int = 1):
         backend.ensure()
         self.name = name
+        self.cells_per_radius = int(cells_per_radius)
         self.cell_size = float(cell_size) if cell_size else 0.0
         self._explicit_cell = bool(cell_size)
         self.bounds = None
@@ -336,7 +339,7 @@ class GridSpace:
         if self._explicit_cell:
             return self.cell_size
         if self._radii:
-            return max(self._radii.values())
+            return max(self._radii.values()) / self.cells_per_radius
         if self.bounds is not None:
             lo, hi = self.bounds
             return max(hi[d] - lo[d] for d in range(3)) / 16.0
