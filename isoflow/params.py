@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 from typing import Any, Iterable
+
+import numpy as np
 
 from .errors import ParamError
 
@@ -119,17 +122,21 @@ class Param:
         bad = lambda why: ParamError(f"{key} = {_fmt(value)}: {why}; expected {self.describe()}")
         k = self.kind
         if k == "bool":
+            if isinstance(value, np.bool_):
+                value = bool(value)
             if not isinstance(value, bool):
                 raise bad(f"is a {type(value).__name__}")
             out: Any = value
         elif k == "int":
+            if isinstance(value, np.integer):
+                value = int(value)
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
                     raise bad("is not an integer (write it without a decimal point)")
                 raise bad(f"is a {type(value).__name__}")
             out = int(value)
         elif k == "float":
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise bad(f"is a {type(value).__name__}")
             out = float(value)
             if not math.isfinite(out):
@@ -139,10 +146,12 @@ class Param:
                 raise bad(f"is a {type(value).__name__}")
             out = str(value)
         else:  # vec
+            if hasattr(value, "tolist") and getattr(value, "ndim", 1) == 1:  # a numpy vector
+                value = tuple(value.tolist())
             if isinstance(value, (list, tuple)):
                 if len(value) != self.length:
                     raise bad(f"has {len(value)} components")
-                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                if not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in value):
                     raise bad("has a component that is not a number")
                 out = tuple(float(v) for v in value)
                 if not all(math.isfinite(v) for v in out):

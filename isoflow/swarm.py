@@ -408,9 +408,15 @@ class Swarm:
         return self.numpy_range(name, 0, self.n)
 
     def set(self, name: str, values) -> None:
-        """Overwrite parameter ``name`` of all alive agents (array of n rows, or one value)."""
+        """Overwrite parameter ``name`` of all alive agents (array of n rows, or one value).
+
+        Changing what the dynamics read (position, velocity, mass, lifetime, ...) re-evaluates
+        the forces before the next step; changing what only drawing reads (color, size) does not."""
         self._set_or_fill(name, 0, self.n, values)
-        self.touch()
+        if name in ("color", "size"):
+            self.version += 1
+        else:
+            self.touch()
 
     @property
     def positions(self) -> np.ndarray:

@@ -185,7 +185,12 @@ def _diffuse(src: VALS, dst: VALS, k: ti.f32, repeat: ti.i32):
 
 
 def _vec3_list(v, what: str) -> tuple[float, float, float]:
-    a = np.broadcast_to(np.asarray(v, np.float64), (3,))
+    a = np.asarray(v, np.float64).reshape(-1)
+    if a.size == 2:          # a 2D grid's x-y origin: z = 0
+        a = np.append(a, 0.0)
+    if a.size not in (1, 3):
+        raise ParamError(f"{what} = {v!r}: expected 3 numbers (or 2 for a 2D grid's x, y)")
+    a = np.broadcast_to(a, (3,))
     if not np.all(np.isfinite(a)):
         raise ParamError(f"{what} = {v!r} must be finite")
     return tuple(float(x) for x in a)
