@@ -56,6 +56,37 @@ def sdf_value(sdf: ti.template(), s: ti.template(), x: vec3) -> ti.f32:
 
 
 @ti.func
+def sdf_value_normal(sdf: ti.template(), s: ti.template(), x: vec3):
+    """phi and the unit gradient of the trilinear interpolant at ``x`` from one cell's 8 nodes
+    (7 times cheaper than :func:`sdf_value` plus :func:`sdf_normal`; the gradient is exact on
+    flat walls and piecewise constant across cells near corners)."""
+    lo = s.origin
+    hi = s.origin + (s.dims - 1) * s.cell
+    xc = ti.math.clamp(x, lo, hi)
+    f = (xc - lo) * s.inv_cell
+    base = ti.max(ti.min(ti.cast(ti.floor(f), ti.i32), s.dims - 2), 0)
+    t = f - base
+    v = 0.0
+    g = vec3(0.0)
+    for dx, dy, dz in ti.static(ti.ndrange(2, 2, 2)):
+        wx = t[0] if dx else 1.0 - t[0]
+        wy = t[1] if dy else 1.0 - t[1]
+        wz = t[2] if dz else 1.0 - t[2]
+        val = sdf[base[0] + dx, base[1] + dy, base[2] + dz]
+        v += wx * wy * wz * val
+        g += vec3((1.0 if dx else -1.0) * wy * wz, (1.0 if dy else -1.0) * wx * wz,
+                  (1.0 if dz else -1.0) * wx * wy) * val
+    out = (x - xc).norm()
+    if v < 0.0:
+        v -= out
+    n = vec3(0.0, 1.0, 0.0)
+    ln = g.norm()
+    if ln > 1e-12:
+        n = g / ln
+    return v, n
+
+
+@ti.func
 def sdf_direction(sdf: ti.template(), s: ti.template(), x: vec3, e: ti.f32) -> vec3:
     """Unit gradient of the distance field by central differences of half-width ``e``
     (wider than a cell: smooth across corners and the medial axis); +y where it vanishes."""

@@ -42,7 +42,7 @@ from ..errors import ParamError
 from ..params import Param
 from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
-from ..sdf import SDF3, sdf_info, sdf_normal, sdf_value
+from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
 from .base import Behavior
 
@@ -71,7 +71,8 @@ WallParams = ti.types.struct(dmax=ti.f32, inv_dd=ti.f32, nz=ti.i32, push_d=ti.f3
 ZTAB = ti.types.ndarray(dtype=ti.f32, ndim=2)
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
 NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
-AUX = ti.types.ndarray(dtype=vec3, ndim=1)
+vec9 = ti.types.vector(9, ti.f32)
+AUX = ti.types.ndarray(dtype=vec9, ndim=1)
 #: neighbours recorded per agent by the density pass for the force pass
 MAX_LISTED = 64
 ZR, ZG, ZV = 0, 1, 2
@@ -212,7 +213,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
         if ti.static(eos):
             pr = _eos(rho, fp)
             f1[PRESSURE, i] = pr
-            aux[i] = _aux(f1[MASS, i], rho, pr)
+            aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], rho, pr)
 
 
 @ti.kernel
@@ -238,7 +239,7 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
         pr = _eos(out[i], fp)
         f1[DENSITY, i] = out[i]
         f1[PRESSURE, i] = pr
-        aux[i] = _aux(f1[MASS, i], out[i], pr)
+        aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], out[i], pr)
 
 
 @ti.func
@@ -267,9 +268,10 @@ def _pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, skip_self: ti.templat
 
 
 @ti.func
-def _aux(m: ti.f32, rho: ti.f32, p: ti.f32) -> vec3:
-    """What the force pass needs of a neighbour: m, m p / rho^2, m / rho (no divisions there)."""
-    return vec3(m, m * p / (rho * rho), m / rho)
+def _aux(x: vec3, v: vec3, m: ti.f32, rho: ti.f32, p: ti.f32) -> vec9:
+    """All the force pass needs of a neighbour in one record (one cache line instead of five
+    arrays, no divisions in the pair loop): x, v, m, m p / rho^2, m / rho."""
+    return vec9(x[0], x[1], x[2], v[0], v[1], v[2], m, m * p / (rho * rho), m / rho)
 
 
 @ti.func
@@ -281,16 +283,15 @@ def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.templat
     sp = vec3(0.0)
     av = vec3(0.0)
     for t in range(cnt):
-        j = nbr[i, t]
-        d = xi - f3[POS, j]
+        a = aux[nbr[i, t]]
+        d = xi - vec3(a[0], a[1], a[2])
         r2 = d.dot(d)
         if 0.0 < r2 < k.h2:
             rl = ti.sqrt(r2)
-            a = aux[j]
             gw = spiky_grad(d, rl, k)
-            sm += a[0] * gw
-            sp += a[1] * gw
-            av += (a[2] * viscosity_lap(rl, k)) * (f3[VEL, j] - vi)
+            sm += a[6] * gw
+            sp += a[7] * gw
+            av += (a[8] * viscosity_lap(rl, k)) * (vec3(a[3], a[4], a[5]) - vi)
     return pti * sm + sp, av
 
 
@@ -360,9 +361,8 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
             ap += map_
             av += mav
         if ti.static(use_ww):
-            phi = sdf_value(sdf, si, xi)
+            phi, nrm = sdf_value_normal(sdf, si, xi)
             if phi < wp.dmax:
-                nrm = sdf_normal(sdf, si, xi)
                 # wall particles lie along -n: the spiky-gradient sum points along -n
                 if wp.pgrad:
                     ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
@@ -526,7 +526,7 @@ class Fluid(Behavior):
         if self._nbr is None or self._nbr.shape[0] < s.capacity:
             self._nbr = ti.ndarray(ti.i32, (s.capacity, MAX_LISTED))
             self._nn = ti.ndarray(ti.i32, s.capacity)
-            self._aux = ti.Vector.ndarray(3, ti.f32, s.capacity)
+            self._aux = ti.Vector.ndarray(9, ti.f32, s.capacity)
         nbr, nn, aux = self._nbr, self._nn, self._aux
         _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, nbr, nn, aux, *bp, *mp, *ww)
         if shepard:
