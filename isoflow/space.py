@@ -48,17 +48,21 @@ if TYPE_CHECKING:
 vec3 = ti.math.vec3
 ivec3 = ti.math.ivec3
 
-#: grid as stored on the device: origin xyz, cell, 1/cell, dims xyz (as floats), n cells
-GRID_LEN = 9
+#: grid as stored on the device: origin xyz, cell, 1/cell, dims xyz (as floats), n cells, x subdivision
+GRID_LEN = 10
 GridND = ti.types.ndarray(dtype=ti.f32, ndim=1)
-Grid = ti.types.struct(origin=vec3, cell=ti.f32, inv_cell=ti.f32, dims=ivec3, ncells=ti.i32)
+#: cells are ``cell / xsub`` long in x and ``cell`` in y and z: a row of cells (contiguous in
+#: memory) is cut finer where it costs nothing, so a search visits fewer candidates
+Grid = ti.types.struct(origin=vec3, cell=ti.f32, inv_cell=ti.f32, dims=ivec3, ncells=ti.i32, xsub=ti.i32,
+                       inv_cell_x=ti.f32)
 
 
 @ti.func
 def load_grid(grid: ti.template()) -> Grid:
+    xsub = ti.cast(grid[9], ti.i32)
     return Grid(origin=vec3(grid[0], grid[1], grid[2]), cell=grid[3], inv_cell=grid[4],
                 dims=ivec3(ti.cast(grid[5], ti.i32), ti.cast(grid[6], ti.i32), ti.cast(grid[7], ti.i32)),
-                ncells=ti.cast(grid[8], ti.i32))
+                ncells=ti.cast(grid[8], ti.i32), xsub=xsub, inv_cell_x=grid[4] * xsub)
 
 
 @ti.func
@@ -66,7 +70,7 @@ def cell_coord(x: vec3, g: ti.template()) -> ivec3:
     """Cell of position ``x``, clamped into the grid (NaN goes to cell 0)."""
     c = ivec3(0)
     for d in ti.static(range(3)):
-        f = (x[d] - g.origin[d]) * g.inv_cell
+        f = (x[d] - g.origin[d]) * (g.inv_cell_x if d == 0 else g.inv_cell)
         k = 0
         if f >= 1.0:  # False for NaN
             k = ti.cast(ti.min(f, 1.0e9), ti.i32)
@@ -87,12 +91,33 @@ def reach(radius: ti.f32, g: ti.template()) -> ti.i32:
 
 @ti.func
 def row_range(cell_start: ti.template(), g: ti.template(), c: ivec3, dy: ti.i32, dz: ti.i32, R: ti.i32):
-    """Index range [b, e) of the agents in cells (c.x-R .. c.x+R, c.y+dy, c.z+dz)."""
+    """Index range [b, e) of the agents in cells (c.x-R .. c.x+R, c.y+dy, c.z+dz)
+    (in x, ``R * xsub`` of the finer x cells on each side)."""
     b, e = 0, 0
     y, z = c[1] + dy, c[2] + dz
     if 0 <= y < g.dims[1] and 0 <= z < g.dims[2]:
-        x0 = ti.max(c[0] - R, 0)
-        x1 = ti.min(c[0] + R, g.dims[0] - 1)
+        x0 = ti.max(c[0] - R * g.xsub, 0)
+        x1 = ti.min(c[0] + R * g.xsub, g.dims[0] - 1)
+        base = g.dims[0] * (y + g.dims[1] * z)
+        b = cell_start[base + x0]
+        e = cell_start[base + x1 + 1]
+    return b, e
+
+
+@ti.func
+def row_span(cell_start: ti.template(), g: ti.template(), c: ivec3, x: ti.f32, radius: ti.f32, dy: ti.i32,
+             dz: ti.i32):
+    """Like :func:`row_range`, but only the x cells that ``[x - radius, x + radius]`` touches
+    (clamped like :func:`cell_coord`, so the search stays exact outside the grid)."""
+    b, e = 0, 0
+    y, z = c[1] + dy, c[2] + dz
+    if 0 <= y < g.dims[1] and 0 <= z < g.dims[2]:
+        f0 = (x - radius - g.origin[0]) * g.inv_cell_x
+        f1 = (x + radius - g.origin[0]) * g.inv_cell_x
+        x0 = ti.cast(ti.min(ti.max(f0, 0.0), 1.0e9), ti.i32)
+        x1 = ti.cast(ti.min(ti.max(f1, 0.0), 1.0e9), ti.i32)
+        x0 = ti.min(x0, g.dims[0] - 1)
+        x1 = ti.min(x1, g.dims[0] - 1)
         base = g.dims[0] * (y + g.dims[1] * z)
         b = cell_start[base + x0]
         e = cell_start[base + x1 + 1]
@@ -117,7 +142,7 @@ def _bbox(f3: ND3, n: ti.i32, bbox: GridND, reset: ti.i32, serial: ti.template()
 
 @ti.kernel
 def _grid_from_box(bbox: GridND, grid: GridND, cell: ti.f32, lx: ti.f32, ly: ti.f32, lz: ti.f32,
-                   hx: ti.f32, hy: ti.f32, hz: ti.f32, use_bbox: ti.i32, max_cells: ti.i32):
+                   hx: ti.f32, hy: ti.f32, hz: ti.f32, use_bbox: ti.i32, max_cells: ti.i32, xsub: ti.i32):
     ti.loop_config(serialize=True)
     for _ in range(1):
         a, b = vec3(lx, ly, lz), vec3(hx, hy, hz)
@@ -135,7 +160,8 @@ def _grid_from_box(bbox: GridND, grid: GridND, cell: ti.f32, lx: ti.f32, ly: ti.
         dims = ivec3(1)
         for _it in range(64):
             for d in ti.static(range(3)):
-                dims[d] = ti.cast(ti.min(ti.floor((b[d] - a[d]) / h), 1.0e8), ti.i32) + 1
+                sub = xsub if d == 0 else 1
+                dims[d] = ti.cast(ti.min(ti.floor((b[d] - a[d]) / h * sub), 1.0e8), ti.i32) + 1
             tot = ti.cast(dims[0], ti.f64) * dims[1] * dims[2]
             if tot <= max_cells:
                 break
@@ -146,6 +172,7 @@ def _grid_from_box(bbox: GridND, grid: GridND, cell: ti.f32, lx: ti.f32, ly: ti.
         grid[3] = h
         grid[4] = 1.0 / h
         grid[8] = ti.cast(dims[0] * dims[1] * dims[2], ti.f32)
+        grid[9] = ti.cast(xsub, ti.f32)
 
 
 @ti.func
@@ -279,13 +306,17 @@ class GridSpace:
         name: for messages.
         cells_per_radius: cells across the largest search radius (1: 3x3x3 cells are
             searched; 2: 5x5x5 smaller cells, fewer candidates, more rows).
+        x_subdivision: cells are this many times shorter in x, the axis along which a row
+            of cells is one contiguous index range: a search then visits fewer candidates
+            for the same number of rows.
     """
 
     def __init__(self, cell_size: float | None = None, bounds=None, max_cells: int = 1 << 21,
-                 name: str = "space", cells_per_radius: int = 1):
+                 name: str = "space", cells_per_radius: int = 1, x_subdivision: int = 1):
         backend.ensure()
         self.name = name
         self.cells_per_radius = int(cells_per_radius)
+        self.x_subdivision = int(x_subdivision)
         self.cell_size = float(cell_size) if cell_size else 0.0
         self._explicit_cell = bool(cell_size)
         self.bounds = None
@@ -355,17 +386,18 @@ class GridSpace:
             return
         cell = self.effective_cell()
         if self.bounds is not None:
-            key = (cell, self.bounds)
+            key = (cell, self.bounds, self.x_subdivision)
             if key != self._grid_key:
                 lo, hi = self.bounds
-                _grid_from_box(self._bbox, self.grid, cell, *lo, *hi, 0, self.max_cells)
+                _grid_from_box(self._bbox, self.grid, cell, *lo, *hi, 0, self.max_cells, self.x_subdivision)
                 self._grid_key = key
             grid_changed = False
         else:
             for k, s in enumerate(self.swarms):
                 _bbox(s.f3, s.n, self._bbox, 1 if k == 0 else 0, backend.serial(s.n))
             big = 1.0e30
-            _grid_from_box(self._bbox, self.grid, cell, -big, -big, -big, big, big, big, 1, self.max_cells)
+            _grid_from_box(self._bbox, self.grid, cell, -big, -big, -big, big, big, big, 1, self.max_cells,
+                           self.x_subdivision)
             self._grid_key = None
             grid_changed = True
         for s in self.swarms:
@@ -397,7 +429,7 @@ class GridSpace:
     def grid_info(self) -> dict:
         g = self.grid.to_numpy()
         return {"origin": tuple(float(v) for v in g[:3]), "cell": float(g[3]),
-                "dims": tuple(int(v) for v in g[5:8]), "ncells": int(g[8])}
+                "dims": tuple(int(v) for v in g[5:8]), "ncells": int(g[8]), "x_subdivision": int(g[9])}
 
     # -- neighbour lists (inspection, tests, python-side behaviors) -----------
     def neighbor_lists(self, swarm: "Swarm", radius: float, other: "Swarm | None" = None,

@@ -40,7 +40,7 @@ from .. import backend
 from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
 from ..errors import ParamError
 from ..params import Param
-from ..space import GridND, cell_coord, load_grid, reach, row_range
+from ..space import GridND, cell_coord, load_grid, reach, row_range, row_span
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
@@ -155,7 +155,7 @@ def _density_and_list(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(),
     c = cell_coord(xi, g)
     R = reach(k.h, g)
     for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-        b, e = row_range(cs, g, c, dy, dz, R)
+        b, e = row_span(cs, g, c, xi[0], k.h, dy, dz)
         for j in range(b, e):
             d = xi - f3[POS, j]
             r2 = d.dot(d)

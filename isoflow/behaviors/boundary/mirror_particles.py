@@ -60,7 +60,8 @@ def _wall(planes: ti.template(), p: ti.i32, x: ti.math.vec3, pad: ti.f32):
 
 @ti.kernel
 def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, cutoff: ti.f32,
-                  m3: ND3, m1: ND1, mi: NDI, src_row: ti.i32, per: ti.i32, serial: ti.template()):
+                  m3: ND3, m1: ND1, mi: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
+                  serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
@@ -70,7 +71,8 @@ def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, 
             if 0.0 <= d < cutoff and covered and k < per:
                 slot = per * i + k
                 m3[POS, slot] = x - 2.0 * d * nrm
-                m3[VEL, slot] = -f3[VEL, i]
+                v = f3[VEL, i]
+                m3[VEL, slot] = -v if no_slip else v - 2.0 * v.dot(nrm) * nrm
                 m1[MASS, slot] = f1[MASS, i]
                 m1[AGE, slot] = 0.0
                 m1[LIFETIME, slot] = 1.0
@@ -119,6 +121,8 @@ class MirrorParticles(FluidBoundary):
 
     cutoff = Param(1.0, min=0.05, max=4.0, doc="agents closer than cutoff x h to a wall get a mirror")
     per_agent = Param(3, min=1, max=6, doc="most mirrors per agent (3 in a box corner, section 4.1.3)")
+    wall = Param("no_slip", choices=("no_slip", "free_slip"),
+                 doc="mirror velocity: opposite (no-slip, the seed's) or reflected in the wall (free-slip)")
     repulsion = Param(0.01, min=0.0, max=100.0,
                       doc="least D of eq. 7 (agent-mirror), as a fraction of c^2; D >= |v|max^2 (0: off)")
     contact = Param(1.0, min=0.05, max=10.0,
@@ -178,7 +182,7 @@ class MirrorParticles(FluidBoundary):
         row = m.attrs["source"].row
         m.n = s.n * per
         _make_mirrors(s.f3, s.f1, s.n, self._planes, self._nplanes, self.cutoff * fluid.smoothing,
-                      m.f3, m.f1, m.i1, row, per, backend.serial(s.n))
+                      m.f3, m.f1, m.i1, row, per, int(self.wall == "no_slip"), backend.serial(s.n))
         m.space.bin_swarm(m)   # drops the empty slots, sorts mirrors by cell
 
     def after_density(self, fluid: Fluid) -> None:

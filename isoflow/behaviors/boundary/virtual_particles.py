@@ -6,8 +6,8 @@ static swarm in the fluid's space. They take part in the fluid's sums:
 * density: ``rho_i += sum_b m_b W_poly6``. The seed: "in order to correctly
   calculate the density of the real particles at the boundary, several layers
   of virtual particles type I have to be initialized". The layers continue the
-  fluid's lattice behind the wall: ``ceil(h / s)`` layers at depths ``s/2,
-  3s/2, ...`` (a fluid lattice rests with its first layer ``s/2`` in front of
+  fluid's lattice behind the wall: layers ``s_b`` apart from depth ``s/2`` to
+  beyond ``h`` (a fluid lattice rests with its first layer ``s/2`` in front of
   the wall), each agent with the volume of a fluid agent, ``m_b = m_fluid
   (s_b / s)^3`` for a boundary spacing ``s_b``. A fluid lattice resting on a
   flat wall then sees a complete kernel sum: its first layer has the rest
@@ -32,9 +32,9 @@ static swarm in the fluid's space. They take part in the fluid's sums:
   r = r0 / 2 (explicit steps cannot resolve r^-13 closer than that), and
   ``r0`` a fraction of
   the fluid's spacing (the seed: "close to the initial particle spacing";
-  default one spacing, a little more than the resting distance ``(s + s_b)/2``
-  from the fluid's first layer to the first boundary layer, so that the wall is
-  stiff as soon as an agent presses on it).
+  default one spacing: the distance from a resting fluid's first layer to the
+  first boundary layer, so the repulsion is zero at rest and acts as soon as
+  an agent presses on the wall).
 
 The boundary is sampled at half the fluid spacing by default: measured on a
 settled 10-layer water column (tests/test_boundary.py), a wall sampled at the
@@ -93,7 +93,8 @@ class VirtualParticles(FluidBoundary):
     def layer_count(self, fluid: Fluid) -> int:
         if self.layers > 0:
             return self.layers
-        return max(1, math.ceil(fluid.smoothing / self.boundary_spacing(fluid) - 0.05))
+        sb = self.boundary_spacing(fluid)
+        return max(1, math.ceil((fluid.smoothing - 0.5 * fluid_spacing(fluid)) / sb - 0.05) + 1)
 
     def length_scale(self):
         f = fluid_of(self.swarm)
@@ -110,7 +111,9 @@ class VirtualParticles(FluidBoundary):
         if key == self._built_for:
             return
         geo = self._geometry()
-        pts, _ = geo.sample_surface(s, layers=layers, offset=0.5 * s)   # at s/2, 3s/2, ... behind the wall
+        # layers at s/2, s/2 + s_b, ... behind the wall: a fluid lattice resting half a fluid spacing
+        # in front of it is one fluid spacing from the first layer, where eq. 7 starts
+        pts, _ = geo.sample_surface(s, layers=layers, offset=0.5 * sf)
         if len(pts) == 0:
             raise GeometryError(f"{self.param_prefix}: the boundary surface gave no particles at spacing {s:g}")
         st, sp = self.stage, self.swarm.space

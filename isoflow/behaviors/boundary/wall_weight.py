@@ -23,7 +23,11 @@ length, as functions of the distance d to the wall, and tabulated:
   adds ``(d - phi_i) n / dt`` to its velocity, which is how it is applied,
   after the integration (``after_step``). An agent that came in at ``|v_n|``
   during the step leaves with ``v_n + (d - phi)/dt ~ 0``: the impact is
-  inelastic, nothing bounces.
+  inelastic, nothing bounces. The velocity change is applied only to velocity
+  *into* the wall, and never more than it: the interpolated field reads less
+  than the true distance at edges and corners (half of it on a 90 degree edge),
+  and the literal eq. 18 then kicked resting agents out of a jar's corners at
+  12 m/s.
 
 ``V_w`` is the volume that an agent of the fluid lattice has (``m / rho0`` with
 the mass calibrated by :func:`isoflow.behaviors.fluid.block_mass`), so a fluid
@@ -52,7 +56,8 @@ NZ = 64
 
 @ti.kernel
 def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32, serial: ti.template()):
-    """Eq. 18 integrated over the step: x += (d - phi) n, v += (d - phi) n / dt."""
+    """Eq. 18 integrated over the step: x += (d - phi) n, and the velocity into the wall, at
+    most (d - phi) / dt, is taken away (never added: see the module docstring)."""
     si = sdf_info(u, U_SDF)
     ti.loop_config(serialize=serial)
     for i in range(n):
@@ -61,7 +66,10 @@ def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32,
         if phi < d:
             nrm = sdf_normal(sdf, si, x)
             f3[POS, i] = x + (d - phi) * nrm
-            f3[VEL, i] += (d - phi) * inv_dt * nrm
+            v = f3[VEL, i]
+            vn = v.dot(nrm)
+            if vn < 0.0:
+                f3[VEL, i] = v - ti.max(vn, -(d - phi) * inv_dt) * nrm
 
 
 def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
