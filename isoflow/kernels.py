@@ -28,18 +28,17 @@ Coeffs = ti.types.struct(h=ti.f32, h2=ti.f32, poly6=ti.f32, spiky=ti.f32, visc=t
                          visc_lap=ti.f32)
 
 
-def coefficients(h: float):
-    """Constants of eqs. 13-15 for smoothing length ``h``."""
-    h = float(h)
-    return Coeffs(h=h, h2=h * h, poly6=315.0 / (64.0 * math.pi * h ** 9),
-                  spiky=15.0 / (math.pi * h ** 6), visc=15.0 / (2.0 * math.pi * h ** 3),
-                  visc_lap=45.0 / (math.pi * h ** 6))
-
-
 def coefficient_values(h: float) -> list[float]:
-    """The same constants as a list (h, h2, poly6, spiky, visc, visc_lap), for uniform blocks."""
-    c = coefficients(h)
-    return [c.h, c.h2, c.poly6, c.spiky, c.visc, c.visc_lap]
+    """The same constants as a list (h, h2, poly6, spiky, visc, visc_lap), for uniform blocks
+    (plain Python: building a Taichi struct costs ~0.25 ms, too much for every step)."""
+    h = float(h)
+    return [h, h * h, 315.0 / (64.0 * math.pi * h ** 9), 15.0 / (math.pi * h ** 6),
+            15.0 / (2.0 * math.pi * h ** 3), 45.0 / (math.pi * h ** 6)]
+
+
+def coefficients(h: float):
+    """Constants of eqs. 13-15 for smoothing length ``h``, as the kernels' struct."""
+    return Coeffs(*coefficient_values(h))
 
 
 @ti.func

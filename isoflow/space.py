@@ -189,6 +189,13 @@ def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank:
     """Stable counting sort on one thread: rank = order of arrival within the cell.
     Returns the number of alive agents (the start of the dead bin)."""
     g = load_grid(grid)
+    _count_into(f3, f1, n, g, cell_of, rank, cell_start)
+    return cell_start[g.ncells]
+
+
+@ti.func
+def _count_into(f3: ti.template(), f1: ti.template(), n: ti.i32, g: ti.template(), cell_of: ti.template(),
+                rank: ti.template(), cell_start: ti.template()):
     ti.loop_config(serialize=True)
     for c in range(g.ncells + 2):
         cell_start[c] = 0
@@ -205,7 +212,6 @@ def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank:
             k = cell_start[c]
             cell_start[c] = acc
             acc += k
-    return cell_start[g.ncells]
 
 
 @ti.kernel
@@ -240,10 +246,10 @@ def _count_parallel(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, ran
     return cell_start[g.ncells]
 
 
-@ti.kernel
-def _reorder(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, grid: GridND,
-             cell_of: IDX, rank: IDX, cell_start: IDX, serial: ti.template()):
-    g = load_grid(grid)
+@ti.func
+def _move_agents(f3: ti.template(), f1: ti.template(), i1: ti.template(), d3: ti.template(), d1: ti.template(),
+                 di: ti.template(), n: ti.i32, g: ti.template(), cell_of: ti.template(), rank: ti.template(),
+                 cell_start: ti.template(), serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(n):
         c = cell_of[i]
@@ -255,6 +261,23 @@ def _reorder(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, gr
                 d1[r, k] = f1[r, i]
             for r in range(i1.shape[0]):
                 di[r, k] = i1[r, i]
+
+
+@ti.kernel
+def _reorder(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, grid: GridND,
+             cell_of: IDX, rank: IDX, cell_start: IDX, serial: ti.template()):
+    g = load_grid(grid)
+    _move_agents(f3, f1, i1, d3, d1, di, n, g, cell_of, rank, cell_start, serial)
+
+
+@ti.kernel
+def _sort_serial(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, grid: GridND,
+                 cell_of: IDX, rank: IDX, cell_start: IDX) -> ti.i32:
+    """The whole counting sort in one launch (small swarms on the CPU: every launch costs ~80 us)."""
+    g = load_grid(grid)
+    _count_into(f3, f1, n, g, cell_of, rank, cell_start)
+    _move_agents(f3, f1, i1, d3, d1, di, n, g, cell_of, rank, cell_start, True)
+    return cell_start[g.ncells]
 
 
 @ti.kernel
@@ -413,12 +436,17 @@ class GridSpace:
         self._sort(swarm, self.bins[swarm.name])
 
     def _sort(self, s: "Swarm", b: _Binning) -> None:
-        if self.serial:
-            alive = _count_serial(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start)
+        if self.serial and backend.serial(s.n):
+            alive = _sort_serial(s.f3, s.f1, s.i1, s.f3b, s.f1b, s.i1b, s.n, self.grid, b.cell_of, b.rank,
+                                 b.cell_start)
         else:
-            alive = _count_parallel(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start, b.block_sum)
-        _reorder(s.f3, s.f1, s.i1, s.f3b, s.f1b, s.i1b, s.n, self.grid, b.cell_of, b.rank, b.cell_start,
-                 backend.serial(s.n))
+            if self.serial:
+                alive = _count_serial(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start)
+            else:
+                alive = _count_parallel(s.f3, s.f1, s.n, self.grid, b.cell_of, b.rank, b.cell_start,
+                                        b.block_sum)
+            _reorder(s.f3, s.f1, s.i1, s.f3b, s.f1b, s.i1b, s.n, self.grid, b.cell_of, b.rank, b.cell_start,
+                     backend.serial(s.n))
         s.f3, s.f3b = s.f3b, s.f3
         s.f1, s.f1b = s.f1b, s.f1
         s.i1, s.i1b = s.i1b, s.i1

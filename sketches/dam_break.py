@@ -40,7 +40,7 @@ class DamBreak(Sketch):
 
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
                      doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
-    resolution = Param(16, min=2, max=128, rebuild=True, doc="agents across the column's width a")
+    resolution = Param(16, min=4, max=128, rebuild=True, doc="agents across the column's width a")
     a = Param(0.25, min=0.01, max=100.0, rebuild=True, doc="column width a (m); its height is 2a")
     tank_length = Param(5.0, min=5.0, max=20.0, rebuild=True, doc="tank length in units of a (at least 5)")
     depth = Param(0.5, min=0.1, max=4.0, rebuild=True,
