@@ -335,7 +335,7 @@ class GridSpace:
     """
 
     def __init__(self, cell_size: float | None = None, bounds=None, max_cells: int = 1 << 21,
-                 name: str = "space", cells_per_radius: int = 1, x_subdivision: int = 1):
+                 name: str = "space", cells_per_radius: int = 1, x_subdivision: int = 2):
         backend.ensure()
         self.name = name
         self.cells_per_radius = int(cells_per_radius)
