@@ -155,8 +155,12 @@ def part_scaling(args) -> None:
 def part_render(args) -> None:
     from .render import benchmark
     counts = (10_000,) if args.quick else (10_000, 100_000)
-    rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30)
-    print(_table(rows, list(rows[0])) if rows else "  (no figures)")
+    rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None)
+    table = [{"backend": r["backend"], "particles": r["count"],
+              "fps": f"{r['fps']:.1f}" if "fps" in r else r.get("error", "")[:60],
+              "ms/frame": f"{r['ms']:.1f}" if "ms" in r else ""} for r in rows]
+    print(_table(table, ["backend", "particles", "fps", "ms/frame"]) if table else "  (no figures)")
+    print("  (memory over a long render: part 'memory')")
     print()
 
 
