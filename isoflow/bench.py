@@ -8,7 +8,7 @@ Parts (``--only``):
                wall weights; prints agents, neighbours per agent, ms per step,
                agent-steps per second, and with ``--reference`` the ratio to
                ``../shared/bench/splishsplash_dambreak.sh`` (WCSPH) run in the
-               same session;
+               same session (``--repeat`` alternating rounds of each, medians);
 * ``boundary`` cost of a step with each boundary method relative to no boundary;
 * ``scaling``  ms per step from 10k to 200k agents;
 * ``render``   frames per second at 1280x720 for 10k and 100k particles;
@@ -98,22 +98,34 @@ def reference(radius: float) -> dict | None:
 
 
 def part_sph(args) -> None:
-    rows = []
+    """Alternate ``--repeat`` rounds of isoflow (a fresh stage each round, the same steps) and of
+    the reference, and print the median of each: this VM's speed drifts by +-25% within minutes,
+    and both codes see the same drift."""
     radii = (0.025,) if args.quick else (0.025, 0.0125)
+    repeat = 1 if args.quick else max(1, getattr(args, "repeat", 3) or 1)
     for radius in radii:
-        st, f = dam_break(radius)
-        st.prime()
-        steps = 30 if args.quick else (200 if radius > 0.02 else 40)
-        sec = time_steps(st, steps)
+        secs, refs = [], []
+        for _ in range(repeat):
+            st, f = dam_break(radius)
+            st.prime()
+            steps = 30 if args.quick else (200 if radius > 0.02 else 40)
+            secs.append(time_steps(st, steps))
+            if args.reference:
+                ref = reference(radius)
+                if ref:
+                    refs.append(ref["particle_steps_per_s"])
+        sec = float(np.median(secs))
         row = {"scene": f"dam break r={radius}", "agents": f.n,
                "neighbours": f"{neighbours_per_agent(st, f):.1f}", "ms/step": f"{sec * 1e3:.2f}",
                "agent-steps/s": f"{f.n / sec:,.0f}"}
-        if args.reference:
-            ref = reference(radius)
-            if ref:
-                row["SPlisHSPlasH WCSPH agent-steps/s"] = f"{ref['particle_steps_per_s']:,.0f}"
-                row["ratio"] = f"{(f.n / sec) / ref['particle_steps_per_s']:.2f}x"
-        rows.append(row)
+        if repeat > 1:
+            row["rounds (ms/step)"] = " ".join(f"{x * 1e3:.1f}" for x in secs)
+        if refs:
+            ref = float(np.median(refs))
+            row["SPlisHSPlasH WCSPH agent-steps/s"] = f"{ref:,.0f}"
+            if len(refs) > 1:
+                row["reference rounds (k/s)"] = " ".join(f"{x / 1e3:.0f}" for x in refs)
+            row["ratio"] = f"{(f.n / sec) / ref:.2f}x"
         print(_table([row], list(row)), flush=True)
     print()
 
