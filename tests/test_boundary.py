@@ -34,7 +34,9 @@ def leaked(boundaries, f, spacing) -> int:
 @pytest.mark.parametrize("method", list(METHODS))
 def test_a_2000_agent_drop_falling_1_m_into_the_jar_does_not_leak(method):
     s = 0.024
-    jar = Jar(length=0.8, height=2.5, corner=(-0.4, 0.0, -0.4))   # splashes climb above 2 m: no spilling
+    # splash jets leave at up to ~9 m/s and single droplets climb to ~2.8 m: walls 4 m tall, so
+    # nothing spills over the rim (what the test checks is leaking through the walls)
+    jar = Jar(length=0.8, height=4.0, corner=(-0.4, 0.0, -0.4))
     st, f = fluid_stage(method, jar, 2300, s)
     f.add_block(origin=(-0.156, 1.0, -0.156), size=13 * s, spacing=s, mass=block_mass(1000.0, s, 2 * s))
     assert 2000 <= f.n <= 2300

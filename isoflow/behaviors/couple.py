@@ -59,11 +59,11 @@ def _volume(b1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
 
 @ti.kernel
 def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    drag, react, norm = u[U_DRAG], u[U_REACT], u[U_NORM]
     ti.loop_config(serialize=serial)
     for i in range(na):
+        g = load_grid(grid)
+        k = coeffs_from(u, 0)
+        drag, react, norm = u[U_DRAG], u[U_REACT], u[U_NORM]
         xi = a3[POS, i]
         c = cell_coord(xi, g)
         R = reach(k.h, g)
@@ -98,13 +98,13 @@ def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: Gri
 
 @ti.kernel
 def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    fixed = u[U_VOL]
-    scale = -u[U_STRENGTH] * k.h
-    look = u[U_LOOK]
     ti.loop_config(serialize=serial)
     for i in range(na):
+        g = load_grid(grid)
+        k = coeffs_from(u, 0)
+        fixed = u[U_VOL]
+        scale = -u[U_STRENGTH] * k.h
+        look = u[U_LOOK]
         grad = vec3(0.0)
         npts = 2 if look * a3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
         for p in range(npts):

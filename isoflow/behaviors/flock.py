@@ -183,22 +183,22 @@ def box_push(x: vec3, lo: vec3, hi: vec3, margin: ti.f32) -> vec3:
 def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wrow: ti.i32,
                 seed: ti.i32, serial: ti.template()):
     """Steering of every rule into acc: a pure function of the state (priming is harmless)."""
-    g = load_grid(grid)
-    si = sdf_info(u, U_SDF)
-    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
-    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
-    coh_r2 = u[U_COH_R] * u[U_COH_R]
-    rmax = u[U_RMAX]
-    vmax, fmax, agil, cosf = u[U_VMAX], u[U_FMAX], u[U_AGIL], u[U_COSFOV]
-    vmin = u[U_VMIN]
-    cos2 = cosf * cosf
-    world = ti.cast(u[U_WORLD], ti.i32)
-    lo = _u3(u, U_WORLD + 1)
-    hi = _u3(u, U_WORLD + 4)
-    L = hi - lo
-    nsh = 27 if world == 2 else 1
     ti.loop_config(serialize=serial)
     for i in range(n):
+        g = load_grid(grid)
+        si = sdf_info(u, U_SDF)
+        sep_r2 = u[U_SEP_R] * u[U_SEP_R]
+        ali_r2 = u[U_ALI_R] * u[U_ALI_R]
+        coh_r2 = u[U_COH_R] * u[U_COH_R]
+        rmax = u[U_RMAX]
+        vmax, fmax, agil, cosf = u[U_VMAX], u[U_FMAX], u[U_AGIL], u[U_COSFOV]
+        vmin = u[U_VMIN]
+        cos2 = cosf * cosf
+        world = ti.cast(u[U_WORLD], ti.i32)
+        lo = _u3(u, U_WORLD + 1)
+        hi = _u3(u, U_WORLD + 4)
+        L = hi - lo
+        nsh = 27 if world == 2 else 1
         xi = f3[POS, i]
         vi = f3[VEL, i]
         sp = vi.norm()

@@ -199,14 +199,20 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
-    """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10)."""
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    fp = fluid_params(u)
-    si = sdf_info(u, U_SDF)
-    wp = wall_params(u)
+    """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10).
+
+    The constants are read inside the agent loop. Read before it, Taichi keeps them in its
+    global temporaries, and the pair loops reload each one through three pointers for every
+    candidate (a store to the neighbour list may alias them); read inside, they stay in
+    registers. Measured single-threaded at 7k agents: -6% for this pass, -50% for the
+    force pass."""
     ti.loop_config(serialize=serial)
     for i in range(n):
+        g = load_grid(grid)
+        k = coeffs_from(u, 0)
+        fp = fluid_params(u)
+        si = sdf_info(u, U_SDF)
+        wp = wall_params(u)
         rho = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
                      use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         f1[DENSITY, i] = rho
@@ -224,18 +230,19 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
     """Shepard normalisation (seed section 2.1): rho_i / sum_j (m_j / rho_j) W_ij with the raw
     summation densities of this step, then the pressure."""
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    fp = fluid_params(u)
-    si = sdf_info(u, U_SDF)
-    wp = wall_params(u)
     ti.loop_config(serialize=serial)
     for i in range(n):
+        g = load_grid(grid)  # per agent, into registers (see _density_pass)
+        k = coeffs_from(u, 0)
+        fp = fluid_params(u)
+        si = sdf_info(u, U_SDF)
+        wp = wall_params(u)
         vol = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, True, nbr, nn, use_bp, b3, b1, bcs,
                      use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
     ti.loop_config(serialize=serial)
     for i in range(n):
+        fp = fluid_params(u)
         pr = _eos(out[i], fp)
         f1[DENSITY, i] = out[i]
         f1[PRESSURE, i] = pr
@@ -332,14 +339,14 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
                 nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    fp = fluid_params(u)
-    bp = boundary_params(u)
-    si = sdf_info(u, U_SDF)
-    wp = wall_params(u)
+    bp = boundary_params(u)  # outside the loop: in registers it made type I walls 2x slower (measured)
     ti.loop_config(serialize=serial)
     for i in range(n):
+        g = load_grid(grid)  # read per agent, into registers (see _density_pass)
+        k = coeffs_from(u, 0)
+        fp = fluid_params(u)
+        si = sdf_info(u, U_SDF)
+        wp = wall_params(u)
         xi = f3[POS, i]
         vi = f3[VEL, i]
         rhoi = f1[DENSITY, i]
