@@ -49,13 +49,30 @@ def _reset_stats(stats: ti.template()):
     stats[NONFINITE] = 0.0
 
 
+#: agents per block of the stats reductions: one atomic per block, not per agent (two
+#: threads contending for one cache line with an atomic max per agent cost ~3 ms a step
+#: at 59k agents; per block, ~0.1 ms)
+BLOCK = 512
+
+
 @ti.func
-def _accumulate_stats(x: vec3, v: vec3, a: vec3, stats: ti.template()):
+def _stat_terms(x: vec3, v: vec3, a: vec3):
+    """This agent's (|v|^2, |a|^2, non-finite) terms of the stats."""
+    vm, am, bad = 0.0, 0.0, 0.0
     if _finite3(x) and _finite3(v) and _finite3(a):
-        ti.atomic_max(stats[VMAX2], v.dot(v))
-        ti.atomic_max(stats[AMAX2], a.dot(a))
+        vm = v.dot(v)
+        am = a.dot(a)
     else:
-        ti.atomic_add(stats[NONFINITE], 1.0)
+        bad = 1.0
+    return vm, am, bad
+
+
+@ti.func
+def _flush_stats(stats: ti.template(), vm: ti.f32, am: ti.f32, bad: ti.f32):
+    ti.atomic_max(stats[VMAX2], vm)
+    ti.atomic_max(stats[AMAX2], am)
+    if bad > 0.0:
+        ti.atomic_add(stats[NONFINITE], bad)
 
 
 @ti.kernel
@@ -74,15 +91,19 @@ def leapfrog_pre(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.
 def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                   stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Second half kick; keeps ``acc`` for the next step's first kick; ages agents."""
-    g = vec3(gx, gy, gz)
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        a = f3[ACC, i] + g
-        v = f3[VEL, i] + a * (0.5 * dt)
-        f3[VEL, i] = v
-        f1[AGE, i] += dt
-        _accumulate_stats(f3[POS, i], v, a, stats)
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        g = vec3(gx, gy, gz)
+        vm, am, bad = 0.0, 0.0, 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            a = f3[ACC, i] + g
+            v = f3[VEL, i] + a * (0.5 * dt)
+            f3[VEL, i] = v
+            f1[AGE, i] += dt
+            tv, ta, tb = _stat_terms(f3[POS, i], v, a)
+            vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
+        _flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
@@ -90,18 +111,22 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
 def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                           stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """v += a dt; x += v dt; clears ``acc``; ages agents."""
-    g = vec3(gx, gy, gz)
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        a = f3[ACC, i] + g
-        v = f3[VEL, i] + a * dt
-        x = f3[POS, i] + v * dt
-        f3[VEL, i] = v
-        f3[POS, i] = x
-        f3[ACC, i] = vec3(0.0)
-        f1[AGE, i] += dt
-        _accumulate_stats(x, v, a, stats)
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        g = vec3(gx, gy, gz)
+        vm, am, bad = 0.0, 0.0, 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            a = f3[ACC, i] + g
+            v = f3[VEL, i] + a * dt
+            x = f3[POS, i] + v * dt
+            f3[VEL, i] = v
+            f3[POS, i] = x
+            f3[ACC, i] = vec3(0.0)
+            f1[AGE, i] += dt
+            tv, ta, tb = _stat_terms(x, v, a)
+            vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
+        _flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
@@ -109,11 +134,15 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
 def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS,
             serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Stats of the current state without stepping (before the first step)."""
-    g = vec3(gx, gy, gz)
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        _accumulate_stats(f3[POS, i], f3[VEL, i], f3[ACC, i] + g, stats)
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        g = vec3(gx, gy, gz)
+        vm, am, bad = 0.0, 0.0, 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            tv, ta, tb = _stat_terms(f3[POS, i], f3[VEL, i], f3[ACC, i] + g)
+            vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
+        _flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 

@@ -132,12 +132,18 @@ def _bbox(f3: ND3, n: ti.i32, bbox: GridND, reset: ti.i32, serial: ti.template()
             bbox[d] = 3.0e38
             bbox[3 + d] = -3.0e38
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        x = f3[POS, i]
+    for blk in range((n + 511) // 512):  # one atomic per block of 512 agents, not per agent
+        lo = vec3(3.0e38)
+        hi = vec3(-3.0e38)
+        for i in range(blk * 512, ti.min(n, blk * 512 + 512)):
+            x = f3[POS, i]
+            for d in ti.static(range(3)):
+                if x[d] == x[d]:  # skip NaN
+                    lo[d] = ti.min(lo[d], x[d])
+                    hi[d] = ti.max(hi[d], x[d])
         for d in ti.static(range(3)):
-            if x[d] == x[d]:  # skip NaN
-                ti.atomic_min(bbox[d], x[d])
-                ti.atomic_max(bbox[3 + d], x[d])
+            ti.atomic_min(bbox[d], lo[d])
+            ti.atomic_max(bbox[3 + d], hi[d])
 
 
 @ti.kernel

@@ -137,11 +137,17 @@ def _scan_oldest(f1: ND1, i1: NDI, n: ti.i32, below: ti.i32, out: CNT, serial: t
     out[0] = 0
     out[1] = 2147483647
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        if f1[AGE, i] >= f1[LIFETIME, i]:
-            ti.atomic_add(out[0], 1)
-        elif i1[ID, i] < below:
-            ti.atomic_min(out[1], i1[ID, i])
+    for blk in range((n + 511) // 512):  # one atomic per block of 512 agents, not per agent
+        dead, oldest = 0, 2147483647
+        for i in range(blk * 512, ti.min(n, blk * 512 + 512)):
+            if f1[AGE, i] >= f1[LIFETIME, i]:
+                dead += 1
+            elif i1[ID, i] < below:
+                oldest = ti.min(oldest, i1[ID, i])
+        if dead > 0:
+            ti.atomic_add(out[0], dead)
+        if oldest < 2147483647:
+            ti.atomic_min(out[1], oldest)
 
 
 @ti.kernel
