@@ -9,7 +9,8 @@ Parts (``--only``):
                agent-steps per second, and with ``--reference`` the ratio to
                ``../shared/bench/splishsplash_dambreak.sh`` (WCSPH) run in the
                same session (``--repeat`` alternating rounds of each, medians);
-* ``boundary`` cost of a step with each boundary method relative to no boundary;
+* ``boundary`` cost of a step with each boundary method relative to no boundary (medians of
+               ``--repeat`` rounds);
 * ``scaling``  ms per step from 10k to 200k agents;
 * ``render``   frames per second at 1280x720 for 10k and 100k particles;
 * ``memory``   RSS growth of a long render of 10k particles;
@@ -131,15 +132,23 @@ def part_sph(args) -> None:
 
 
 def part_boundary(args) -> None:
-    rows = []
+    """Each method in turn, ``--repeat`` rounds (medians): the same 100 steps of the dam break."""
     radius = 0.025
-    base = None
-    for method in ("none", "wall_weights", "virtual_particles", "mirror_particles"):
-        st, f = dam_break(radius, boundary=method)
-        st.prime()
-        sec = time_steps(st, 20 if args.quick else 100)
-        base = base or sec
-        rows.append({"boundary": method, "agents": f.n, "ms/step": f"{sec * 1e3:.2f}",
+    methods = ("none", "wall_weights", "virtual_particles", "mirror_particles")
+    repeat = 1 if args.quick else max(1, getattr(args, "repeat", 3) or 1)
+    secs: dict = {m: [] for m in methods}
+    n = 0
+    for _ in range(repeat):
+        for method in methods:
+            st, f = dam_break(radius, boundary=method)
+            st.prime()
+            secs[method].append(time_steps(st, 20 if args.quick else 100))
+            n = f.n
+    base = float(np.median(secs["none"]))
+    rows = []
+    for method in methods:
+        sec = float(np.median(secs[method]))
+        rows.append({"boundary": method, "agents": n, "ms/step": f"{sec * 1e3:.2f}",
                      "relative": f"{sec / base:.2f}x"})
     print(_table(rows, list(rows[0])))
     print()
