@@ -193,6 +193,12 @@ def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
     return acc
 
 
+@ti.func
+def _pass_constants(grid: ti.template(), u: ti.template()):
+    """The grid, kernel coefficients, fluid, distance-field and wall-weight constants."""
+    return load_grid(grid), coeffs_from(u, 0), fluid_params(u), sdf_info(u, U_SDF), wall_params(u)
+
+
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                   eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
@@ -208,11 +214,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     force pass."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g = load_grid(grid)
-        k = coeffs_from(u, 0)
-        fp = fluid_params(u)
-        si = sdf_info(u, U_SDF)
-        wp = wall_params(u)
+        g, k, fp, si, wp = _pass_constants(grid, u)
         rho = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
                      use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         f1[DENSITY, i] = rho
@@ -232,11 +234,7 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     summation densities of this step, then the pressure."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g = load_grid(grid)  # per agent, into registers (see _density_pass)
-        k = coeffs_from(u, 0)
-        fp = fluid_params(u)
-        si = sdf_info(u, U_SDF)
-        wp = wall_params(u)
+        g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
         vol = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, True, nbr, nn, use_bp, b3, b1, bcs,
                      use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
         out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
@@ -342,11 +340,7 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
     bp = boundary_params(u)  # outside the loop: in registers it made type I walls 2x slower (measured)
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g = load_grid(grid)  # read per agent, into registers (see _density_pass)
-        k = coeffs_from(u, 0)
-        fp = fluid_params(u)
-        si = sdf_info(u, U_SDF)
-        wp = wall_params(u)
+        g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
         xi = f3[POS, i]
         vi = f3[VEL, i]
         rhoi = f1[DENSITY, i]
