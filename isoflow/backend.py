@@ -82,3 +82,9 @@ def serial(n: int, heavy: bool = False) -> bool:
     if not on_cpu():
         return False
     return n < SERIAL_BELOW["heavy" if heavy else "light"]
+
+
+#: agents per block of a reduction (a max, a min, a count over all agents): each block
+#: reduces in registers and flushes with one atomic. An atomic per agent, two threads
+#: contending for one cache line, cost leapfrog_post ~3 ms a step at 59k agents; per block ~0.1 ms
+REDUCE_BLOCK = 512

@@ -25,6 +25,7 @@ adaptive step and the blow-up check. The adaptive step
 """
 import taichi as ti
 
+from .backend import REDUCE_BLOCK
 from .swarm import ND1, ND3, POS, VEL, ACC, AGE
 
 vec3 = ti.math.vec3
@@ -47,12 +48,6 @@ def _reset_stats(stats: ti.template()):
     stats[VMAX2] = 0.0
     stats[AMAX2] = 0.0
     stats[NONFINITE] = 0.0
-
-
-#: agents per block of the stats reductions: one atomic per block, not per agent (two
-#: threads contending for one cache line with an atomic max per agent cost ~3 ms a step
-#: at 59k agents; per block, ~0.1 ms)
-BLOCK = 512
 
 
 @ti.func
@@ -93,10 +88,10 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
     """Second half kick; keeps ``acc`` for the next step's first kick; ages agents."""
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for blk in range((n + BLOCK - 1) // BLOCK):
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
         vm, am, bad = 0.0, 0.0, 0.0
-        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             a = f3[ACC, i] + g
             v = f3[VEL, i] + a * (0.5 * dt)
             f3[VEL, i] = v
@@ -113,10 +108,10 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
     """v += a dt; x += v dt; clears ``acc``; ages agents."""
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for blk in range((n + BLOCK - 1) // BLOCK):
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
         vm, am, bad = 0.0, 0.0, 0.0
-        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             a = f3[ACC, i] + g
             v = f3[VEL, i] + a * dt
             x = f3[POS, i] + v * dt
@@ -136,10 +131,10 @@ def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS
     """Stats of the current state without stepping (before the first step)."""
     _reset_stats(stats)
     ti.loop_config(serialize=serial)
-    for blk in range((n + BLOCK - 1) // BLOCK):
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
         vm, am, bad = 0.0, 0.0, 0.0
-        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             tv, ta, tb = _stat_terms(f3[POS, i], f3[VEL, i], f3[ACC, i] + g)
             vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
         _flush_stats(stats, vm, am, bad)

@@ -39,6 +39,7 @@ import numpy as np
 import taichi as ti
 
 from . import backend
+from .backend import REDUCE_BLOCK
 from .errors import ParamError
 from .swarm import ND1, ND3, NDI, IDX, POS, AGE, LIFETIME
 
@@ -132,10 +133,10 @@ def _bbox(f3: ND3, n: ti.i32, bbox: GridND, reset: ti.i32, serial: ti.template()
             bbox[d] = 3.0e38
             bbox[3 + d] = -3.0e38
     ti.loop_config(serialize=serial)
-    for blk in range((n + 511) // 512):  # one atomic per block of 512 agents, not per agent
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):  # one atomic per block, not per agent
         lo = vec3(3.0e38)
         hi = vec3(-3.0e38)
-        for i in range(blk * 512, ti.min(n, blk * 512 + 512)):
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             x = f3[POS, i]
             for d in ti.static(range(3)):
                 if x[d] == x[d]:  # skip NaN

@@ -61,7 +61,7 @@ def _volume(b1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
 def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(na):
-        g = load_grid(grid)
+        g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
         k = coeffs_from(u, 0)
         drag, react, norm = u[U_DRAG], u[U_REACT], u[U_NORM]
         xi = a3[POS, i]
@@ -100,7 +100,7 @@ def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: Gri
 def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(na):
-        g = load_grid(grid)
+        g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
         k = coeffs_from(u, 0)
         fixed = u[U_VOL]
         scale = -u[U_STRENGTH] * k.h

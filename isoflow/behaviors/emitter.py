@@ -46,6 +46,7 @@ import numpy as np
 import taichi as ti
 
 from .. import backend, rng
+from ..backend import REDUCE_BLOCK
 from ..errors import ParamError
 from ..params import Param
 from ..swarm import (ACC, AGE, COLOR, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, SIZE, VEL)
@@ -137,9 +138,9 @@ def _scan_oldest(f1: ND1, i1: NDI, n: ti.i32, below: ti.i32, out: CNT, serial: t
     out[0] = 0
     out[1] = 2147483647
     ti.loop_config(serialize=serial)
-    for blk in range((n + 511) // 512):  # one atomic per block of 512 agents, not per agent
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):  # one atomic per block, not per agent
         dead, oldest = 0, 2147483647
-        for i in range(blk * 512, ti.min(n, blk * 512 + 512)):
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             if f1[AGE, i] >= f1[LIFETIME, i]:
                 dead += 1
             elif i1[ID, i] < below:

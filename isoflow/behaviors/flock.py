@@ -185,6 +185,7 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
     """Steering of every rule into acc: a pure function of the state (priming is harmless)."""
     ti.loop_config(serialize=serial)
     for i in range(n):
+        # constants read per agent stay in registers (see fluid._density_pass)
         g = load_grid(grid)
         si = sdf_info(u, U_SDF)
         sep_r2 = u[U_SEP_R] * u[U_SEP_R]
