@@ -141,6 +141,14 @@ class _ImguiIniGuard:
             except OSError:
                 pass
 
+    def close(self, window) -> None:
+        """Destroy ``window`` (ignoring a window already gone), then :meth:`cleanup`."""
+        try:
+            window.destroy()
+        except Exception:
+            pass
+        self.cleanup()
+
 
 def require_vulkan() -> None:
     """Raise :class:`RenderError` with the install command if GGUI cannot work."""
@@ -184,11 +192,7 @@ class CanvasPresenter:
         return buffer_to_u8(self.window.get_image_buffer_as_numpy(), self._tmp)
 
     def close(self) -> None:
-        try:
-            self.window.destroy()
-        except Exception:
-            pass
-        self._ini.cleanup()
+        self._ini.close(self.window)
 
 
 class ScenePresenter:
@@ -238,7 +242,6 @@ class ScenePresenter:
         """Draw with GGUI's scene; returns uint8 (H, W, 3) rows top-first."""
         from .drawlist import Lines, Mesh, Particles
         from .raster import colorize_kernel, Renderer
-        from .shading import D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_TIME, D_USE_COLOR
         ti = self.ti
         if self._renderer is None:  # only for its shader cache and frame uniforms
             self._renderer = Renderer(8, 8, sketch_dir=self.sketch_dir)
@@ -274,16 +277,7 @@ class ScenePresenter:
                 sw = item.swarm
                 if sw.n == 0:
                     continue
-                sh = rr.shader(item.shader or settings.shader)
-                slot = rr._slot(("p", k))
-                h = slot.uni.host
-                h[D_RADIUS] = settings.point_scale * item.radius_scale
-                h[D_DEFAULT_SIZE] = settings.point_size
-                h[D_USE_COLOR] = 0.0 if item.color is None else 1.0
-                h[D_COLOR:D_COLOR + 3] = item.color if item.color is not None else (0.0, 0.0, 0.0)
-                h[D_TIME] = drawlist.time
-                h[D_REST] = sw.rest_density
-                sh.pack(item.params, h)
+                sh, slot = rr.particle_uniforms(k, item, settings, drawlist.time)
                 pos, col, rad = self._particle_fields(("p", k), sw.capacity)
                 colorize_kernel(sh)(sw.f3, sw.f1, sw.i1, sw.n, rr._fu.device, slot.uni.sync(), pos, col, rad)
                 sc.particles(pos, radius=float(settings.point_size), per_vertex_color=col,
@@ -303,8 +297,4 @@ class ScenePresenter:
         return buffer_to_u8(self.window.get_image_buffer_as_numpy())
 
     def close(self) -> None:
-        try:
-            self.window.destroy()
-        except Exception:
-            pass
-        self._ini.cleanup()
+        self._ini.close(self.window)

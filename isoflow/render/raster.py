@@ -560,6 +560,16 @@ class Renderer:
         sw = item.swarm
         if sw.n == 0:
             return
+        sh, slot = self.particle_uniforms(k, item, settings, dl.time)
+        kern = particle_kernel(sh)
+        try:
+            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, backend.serial(sw.n, heavy=True))
+        except ti.TaichiCompilationError as e:
+            raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
+
+    def particle_uniforms(self, k: int, item: Particles, settings: RenderSettings, time: float):
+        """The shader of draw item ``k`` and its slot, with the draw uniforms (radius, size,
+        colour, time, rest density) and the shader's own parameters packed (host side)."""
         sh = self.shader(item.shader or settings.shader)
         slot = self._slot(("p", k))
         if slot.uni.host.shape[0] < sh.size:
@@ -569,14 +579,10 @@ class Renderer:
         h[D_DEFAULT_SIZE] = settings.point_size
         h[D_USE_COLOR] = 0.0 if item.color is None else 1.0
         h[D_COLOR:D_COLOR + 3] = item.color if item.color is not None else (0.0, 0.0, 0.0)
-        h[D_TIME] = dl.time
-        h[D_REST] = sw.rest_density
+        h[D_TIME] = time
+        h[D_REST] = item.swarm.rest_density
         sh.pack(item.params, h)
-        kern = particle_kernel(sh)
-        try:
-            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, backend.serial(sw.n, heavy=True))
-        except ti.TaichiCompilationError as e:
-            raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
+        return sh, slot
 
     def _mesh_arrays(self, slot: _Slot, item: Mesh):
         v, f = item.vertices, item.faces

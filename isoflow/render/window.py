@@ -374,11 +374,7 @@ class LiveWindow:
         self._screenshot = path
 
     def close(self) -> None:
-        try:
-            self.window.destroy()
-        except Exception:
-            pass
-        self._ini.cleanup()
+        self._ini.close(self.window)
 
 
 def _same(a, b) -> bool:
