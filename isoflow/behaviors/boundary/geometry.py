@@ -705,16 +705,14 @@ class Cylinder(Shape):
         return f"radius={self.radius}, height={self.height}, center={self.anchor.tolist()}"
 
 
-class Sphere(Shape):
-    """A ball of ``radius`` centred at ``center``: ``d = radius - |x - center|`` (exact).
-
-    A non-uniform ``scale`` makes an ellipsoid with the conservative distance of the module
-    docstring (``exact = False``). Samples: a Fibonacci lattice (nearest neighbours ~spacing).
-    """
+class _Round(Shape):
+    """What a sphere and a bowl share: a ``radius`` about ``center``; a uniform ``scale``
+    scales the radius, a non-uniform one makes the conservative distance of the module
+    docstring (``exact = False``)."""
 
     def __init__(self, radius, center=(0.0, 0.0, 0.0), rotate=None, scale=1.0):
         s, uniform = _fold_scale(scale)
-        r = _positive(radius, "Sphere radius")
+        r = _positive(radius, f"{type(self).__name__} radius")
         if uniform:
             super().__init__(center, rotate)
             self.radius = r * s[0]
@@ -725,6 +723,17 @@ class Sphere(Shape):
     @property
     def center(self) -> np.ndarray:
         return self.anchor
+
+    def _describe(self):
+        return f"radius={self.radius}, center={self.anchor.tolist()}"
+
+
+class Sphere(_Round):
+    """A ball of ``radius`` centred at ``center``: ``d = radius - |x - center|`` (exact).
+
+    A non-uniform ``scale`` makes an ellipsoid with the conservative distance of the module
+    docstring (``exact = False``). Samples: a Fibonacci lattice (nearest neighbours ~spacing).
+    """
 
     def _local_distance(self, u):
         return self.radius - np.linalg.norm(u, axis=1)
@@ -745,11 +754,8 @@ class Sphere(Shape):
     def _local_samples(self, spacing, offset, outward):
         return _local_samples_sphere(self.radius, spacing, offset, outward)
 
-    def _describe(self):
-        return f"radius={self.radius}, center={self.anchor.tolist()}"
 
-
-class Bowl(Shape):
+class Bowl(_Round):
     """A hemispherical bowl, open at the top: the lower half of the sphere of ``radius`` about
     ``center`` (its rim is the circle of ``radius`` in the plane ``y = center.y``).
 
@@ -761,20 +767,6 @@ class Bowl(Shape):
     Draws and samples the hemisphere only (no rim above the centre plane). A non-uniform
     ``scale`` gives the conservative distance of the module docstring (``exact = False``).
     """
-
-    def __init__(self, radius, center=(0.0, 0.0, 0.0), rotate=None, scale=1.0):
-        s, uniform = _fold_scale(scale)
-        r = _positive(radius, "Bowl radius")
-        if uniform:
-            super().__init__(center, rotate)
-            self.radius = r * s[0]
-        else:
-            super().__init__(center, rotate, aniso=s)
-            self.radius = r
-
-    @property
-    def center(self) -> np.ndarray:
-        return self.anchor
 
     def _local_distance(self, u):
         q = u.copy()
@@ -795,9 +787,6 @@ class Bowl(Shape):
 
     def _local_samples(self, spacing, offset, outward):
         return _local_samples_sphere(self.radius, spacing, offset, outward, zone=(-1.0, 0.0))
-
-    def _describe(self):
-        return f"radius={self.radius}, center={self.anchor.tolist()}"
 
 
 class Plane(Shape):
