@@ -40,7 +40,7 @@ from .. import backend
 from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
 from ..errors import ParamError
 from ..params import Param
-from ..space import GridND, cell_coord, load_grid, reach, row_range, row_span
+from ..space import GridND, cell_coord, cell_index, cell_span, load_grid, reach, row_range, row_span, span_range
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
@@ -75,6 +75,8 @@ vec9 = ti.types.vector(9, ti.f32)
 AUX = ti.types.ndarray(dtype=vec9, ndim=1)
 #: neighbours recorded per agent by the density pass for the force pass
 MAX_LISTED = 64
+#: density pass grouped by cell (see _density_pass): None = on the CPU only; tests set it
+BY_CELL = None
 ZR, ZG, ZV = 0, 1, 2
 
 
@@ -145,26 +147,35 @@ def _neighbour_sum(xi: vec3, x3: ti.template(), x1: ti.template(), cs: ti.templa
 
 
 @ti.func
+def _row_density(i: ti.i32, xi: vec3, b: ti.i32, e: ti.i32, f3: ti.template(), f1: ti.template(),
+                 k: ti.template(), nbr: ti.template(), acc: ti.f32, cnt: ti.i32):
+    """eq. 6 over the agents ``b .. e-1`` of one row, recording the neighbours j != i for the
+    force pass (at most ``nbr.shape[1]``; the count is kept even beyond, and the force pass
+    then scans the cells)."""
+    cap = nbr.shape[1]
+    for j in range(b, e):
+        d = xi - f3[POS, j]
+        r2 = d.dot(d)
+        if r2 < k.h2:
+            acc += poly6(r2, k) * f1[MASS, j]
+            if j != i:
+                if cnt < cap:
+                    nbr[i, cnt] = j
+                cnt += 1
+    return acc, cnt
+
+
+@ti.func
 def _density_and_list(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(),
                       g: ti.template(), k: ti.template(), nbr: ti.template(), nn: ti.template()) -> ti.f32:
-    """eq. 6 over the fluid, recording the neighbours j != i for the force pass (at most
-    ``nbr.shape[1]``; the count is kept even beyond, and the force pass then scans the cells)."""
+    """eq. 6 over the fluid within ``h`` of agent i, its neighbour list into ``nbr`` and ``nn``."""
     acc = 0.0
     cnt = 0
-    cap = nbr.shape[1]
     c = cell_coord(xi, g)
     R = reach(k.h, g)
     for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
         b, e = row_span(cs, g, c, xi[0], k.h, dy, dz)
-        for j in range(b, e):
-            d = xi - f3[POS, j]
-            r2 = d.dot(d)
-            if r2 < k.h2:
-                acc += poly6(r2, k) * f1[MASS, j]
-                if j != i:
-                    if cnt < cap:
-                        nbr[i, cnt] = j
-                    cnt += 1
+        acc, cnt = _row_density(i, xi, b, e, f3, f1, k, nbr, acc, cnt)
     nn[i] = cnt
     return acc
 
@@ -183,6 +194,20 @@ def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
         acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fp.rho0)
     else:
         acc = _density_and_list(i, xi, f3, f1, cs, g, k, nbr, nn)
+    return _boundary_density(acc, xi, fp, volume, g, k, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
+                             use_ww, sdf, si, zt, wp)
+
+
+@ti.func
+def _boundary_density(fluid_sum: ti.f32, xi: vec3, fp: ti.template(), volume: ti.template(), g: ti.template(),
+                      k: ti.template(),
+                      use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                      use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                      use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
+                      wp: ti.template()) -> ti.f32:
+    """``fluid_sum`` plus the boundary methods' share of the density (or, with ``volume``, of the
+    Shepard sum)."""
+    acc = fluid_sum
     scale = 1.0 / fp.rho0 if ti.static(volume) else 1.0
     if ti.static(use_bp):
         acc += _neighbour_sum(xi, b3, b1, bcs, g, k, False, fp.rho0) * scale
@@ -194,6 +219,16 @@ def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
 
 
 @ti.func
+def _store_density(i: ti.i32, rho: ti.f32, f3: ti.template(), f1: ti.template(), fp: ti.template(),
+                   eos: ti.template(), aux: ti.template()):
+    f1[DENSITY, i] = rho
+    if ti.static(eos):
+        pr = _eos(rho, fp)
+        f1[PRESSURE, i] = pr
+        aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], rho, pr)
+
+
+@ti.func
 def _pass_constants(grid: ti.template(), u: ti.template()):
     """The grid, kernel coefficients, fluid, distance-field and wall-weight constants."""
     return load_grid(grid), coeffs_from(u, 0), fluid_params(u), sdf_info(u, U_SDF), wall_params(u)
@@ -201,11 +236,16 @@ def _pass_constants(grid: ti.template(), u: ti.template()):
 
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                  eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
+                  by_cell: ti.template(), eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
     """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10).
+
+    ``by_cell`` (the CPU): the first agent of each cell does all the cell's agents, which share
+    one set of row ranges (:func:`isoflow.space.cell_span`) when the cells are at least ``h``;
+    the same neighbours in the same order, so the same sums to the bit. Elsewhere (GPUs, where
+    one thread per agent keeps the warps even) each agent looks its rows up itself.
 
     The constants are read inside the agent loop. Read before it, Taichi keeps them in its
     global temporaries, and the pair loops reload each one through three pointers for every
@@ -215,13 +255,33 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     ti.loop_config(serialize=serial)
     for i in range(n):
         g, k, fp, si, wp = _pass_constants(grid, u)
-        rho = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
-                     use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
-        f1[DENSITY, i] = rho
-        if ti.static(eos):
-            pr = _eos(rho, fp)
-            f1[PRESSURE, i] = pr
-            aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], rho, pr)
+        first, last = i, i + 1
+        if ti.static(by_cell):
+            c = cell_coord(f3[POS, i], g)
+            ci = cell_index(c, g)
+            first, last = i, i      # nothing to do unless i begins its cell
+            if cs[ci] == i:
+                last = cs[ci + 1]
+                if reach(k.h, g) == 1:
+                    x0, x1 = cell_span(g, c, k.h)
+                    B = ti.Vector([0] * 9, ti.i32)
+                    E = ti.Vector([0] * 9, ti.i32)
+                    for r in ti.static(range(9)):   # dz outer, dy inner, as in _density_and_list
+                        B[r], E[r] = span_range(cs, g, c, x0, x1, r % 3 - 1, r // 3 - 1)
+                    for a in range(first, last):
+                        xa = f3[POS, a]
+                        acc, cnt = 0.0, 0
+                        for r in ti.static(range(9)):
+                            acc, cnt = _row_density(a, xa, B[r], E[r], f3, f1, k, nbr, acc, cnt)
+                        nn[a] = cnt
+                        rho = _boundary_density(acc, xa, fp, False, g, k, use_bp, b3, b1, bcs, use_mp, m3, m1,
+                                                mcs, use_ww, sdf, si, zt, wp)
+                        _store_density(a, rho, f3, f1, fp, eos, aux)
+                    last = first    # done
+        for a in range(first, last):
+            rho = _total(a, f3[POS, a], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
+                         use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+            _store_density(a, rho, f3, f1, fp, eos, aux)
 
 
 @ti.kernel
@@ -529,7 +589,9 @@ class Fluid(Behavior):
             self._nn = ti.ndarray(ti.i32, s.capacity)
             self._aux = ti.Vector.ndarray(9, ti.f32, s.capacity)
         nbr, nn, aux = self._nbr, self._nn, self._aux
-        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, not shepard, nbr, nn, aux, *bp, *mp, *ww)
+        by_cell = backend.on_cpu() if BY_CELL is None else bool(BY_CELL)
+        _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, by_cell, not shepard, nbr, nn, aux,
+                      *bp, *mp, *ww)
         if shepard:
             if self._rho is None or self._rho.shape[0] < s.capacity:
                 self._rho = ti.ndarray(ti.f32, s.capacity)
