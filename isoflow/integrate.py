@@ -27,6 +27,7 @@ import taichi as ti
 
 from .backend import REDUCE_BLOCK
 from .swarm import ND1, ND3, POS, VEL, ACC, AGE
+from .launch import cached
 
 vec3 = ti.math.vec3
 STATS = ti.types.ndarray(dtype=ti.f32, ndim=1)
@@ -70,6 +71,7 @@ def _flush_stats(stats: ti.template(), vm: ti.f32, am: ti.f32, bad: ti.f32):
         ti.atomic_add(stats[NONFINITE], bad)
 
 
+@cached
 @ti.kernel
 def leapfrog_pre(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, serial: ti.template()):
     """First half kick and drift; leaves ``acc`` zeroed for the behaviors to fill."""
@@ -82,6 +84,7 @@ def leapfrog_pre(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.
         f3[ACC, i] = vec3(0.0)
 
 
+@cached
 @ti.kernel
 def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                   stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
@@ -102,6 +105,7 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
+@cached
 @ti.kernel
 def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                           stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
@@ -125,6 +129,7 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
+@cached
 @ti.kernel
 def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS,
             serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
@@ -141,6 +146,7 @@ def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
+@cached
 @ti.kernel
 def zero_acc(f3: ND3, n: ti.i32, serial: ti.template()):
     ti.loop_config(serialize=serial)

@@ -42,6 +42,7 @@ from . import backend
 from .backend import REDUCE_BLOCK
 from .errors import ParamError
 from .swarm import ND1, ND3, NDI, IDX, POS, AGE, LIFETIME
+from .launch import cached
 
 if TYPE_CHECKING:
     from .swarm import Swarm
@@ -150,6 +151,7 @@ def span_range(cell_start: ti.template(), g: ti.template(), c: ivec3, x0: ti.i32
 
 
 # -- binning kernels ----------------------------------------------------------
+@cached
 @ti.kernel
 def _bbox(f3: ND3, n: ti.i32, bbox: GridND, reset: ti.i32, serial: ti.template()):
     if reset:
@@ -171,6 +173,7 @@ def _bbox(f3: ND3, n: ti.i32, bbox: GridND, reset: ti.i32, serial: ti.template()
             ti.atomic_max(bbox[3 + d], hi[d])
 
 
+@cached
 @ti.kernel
 def _grid_from_box(bbox: GridND, grid: GridND, cell: ti.f32, lx: ti.f32, ly: ti.f32, lz: ti.f32,
                    hx: ti.f32, hy: ti.f32, hz: ti.f32, use_bbox: ti.i32, max_cells: ti.i32, xsub: ti.i32):
@@ -214,6 +217,7 @@ def _agent_cell(f3: ti.template(), f1: ti.template(), i: ti.i32, g: ti.template(
     return cid
 
 
+@cached
 @ti.kernel
 def _count_serial(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank: IDX,
                   cell_start: IDX) -> ti.i32:
@@ -245,6 +249,7 @@ def _count_into(f3: ti.template(), f1: ti.template(), n: ti.i32, g: ti.template(
             acc += k
 
 
+@cached
 @ti.kernel
 def _count_parallel(f3: ND3, f1: ND1, n: ti.i32, grid: GridND, cell_of: IDX, rank: IDX, cell_start: IDX,
                     block_sum: IDX) -> ti.i32:
@@ -294,6 +299,7 @@ def _move_agents(f3: ti.template(), f1: ti.template(), i1: ti.template(), d3: ti
                 di[r, k] = i1[r, i]
 
 
+@cached
 @ti.kernel
 def _reorder(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, grid: GridND,
              cell_of: IDX, rank: IDX, cell_start: IDX, serial: ti.template()):
@@ -301,6 +307,7 @@ def _reorder(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, gr
     _move_agents(f3, f1, i1, d3, d1, di, n, g, cell_of, rank, cell_start, serial)
 
 
+@cached
 @ti.kernel
 def _sort_serial(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32, grid: GridND,
                  cell_of: IDX, rank: IDX, cell_start: IDX) -> ti.i32:
@@ -311,6 +318,7 @@ def _sort_serial(f3: ND3, f1: ND1, i1: NDI, d3: ND3, d1: ND1, di: NDI, n: ti.i32
     return cell_start[g.ncells]
 
 
+@cached
 @ti.kernel
 def _sort_cells_by_id(i1: NDI, f3: ND3, f1: ND1, cell_start: IDX, grid: GridND):
     """Parallel path only: make the within-cell order deterministic (insertion sort by id)."""
@@ -515,6 +523,7 @@ class GridSpace:
         return offsets, idx.to_numpy()[:total]
 
 
+@cached
 @ti.kernel
 def _neighbor_count(fa: ND3, fb: ND3, nb: ti.i32, cs: IDX, grid: GridND, radius: ti.f32, counts: IDX,
                     n: ti.i32, same: ti.i32):
@@ -534,6 +543,7 @@ def _neighbor_count(fa: ND3, fb: ND3, nb: ti.i32, cs: IDX, grid: GridND, radius:
         counts[i] = k
 
 
+@cached
 @ti.kernel
 def _neighbor_fill(fa: ND3, fb: ND3, nb: ti.i32, cs: IDX, grid: GridND, radius: ti.f32, offsets: IDX,
                    out: IDX, n: ti.i32, same: ti.i32):

@@ -33,6 +33,7 @@ import taichi as ti
 from . import backend
 from .errors import IsoflowError, ParamError
 from .params import did_you_mean
+from .launch import cached
 
 if TYPE_CHECKING:
     from .behaviors.base import Behavior
@@ -65,36 +66,42 @@ class Attr:
 
 
 # -- kernels ------------------------------------------------------------------
+@cached
 @ti.kernel
 def _write_f3(dst: ND3, row: ti.i32, start: ti.i32, src: NP2):
     for k in range(src.shape[0]):
         dst[row, start + k] = vec3(src[k, 0], src[k, 1], src[k, 2])
 
 
+@cached
 @ti.kernel
 def _write_f1(dst: ND1, row: ti.i32, start: ti.i32, src: NP2):
     for k, c in ti.ndrange(src.shape[0], src.shape[1]):
         dst[row + c, start + k] = src[k, c]
 
 
+@cached
 @ti.kernel
 def _write_i1(dst: NDI, row: ti.i32, start: ti.i32, src: ti.types.ndarray(dtype=ti.i32, ndim=2)):
     for k, c in ti.ndrange(src.shape[0], src.shape[1]):
         dst[row + c, start + k] = src[k, c]
 
 
+@cached
 @ti.kernel
 def _fill_f3(dst: ND3, row: ti.i32, start: ti.i32, end: ti.i32, v: vec3):
     for k in range(start, end):
         dst[row, k] = v
 
 
+@cached
 @ti.kernel
 def _fill_f1(dst: ND1, row: ti.i32, start: ti.i32, end: ti.i32, v: ti.f32):
     for k in range(start, end):
         dst[row, k] = v
 
 
+@cached
 @ti.kernel
 def _fill_ids(dst: NDI, start: ti.i32, end: ti.i32, first: ti.i32):
     for k in range(start, end):

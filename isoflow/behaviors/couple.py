@@ -40,6 +40,7 @@ from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
 from ..uniforms import Uniforms
 from .base import Behavior
+from ..launch import cached
 
 vec3 = ti.math.vec3
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
@@ -57,6 +58,7 @@ def _volume(b1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
     return v
 
 
+@cached
 @ti.kernel
 def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
     ti.loop_config(serialize=serial)
@@ -96,6 +98,7 @@ def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: Gri
                             ti.atomic_add(b3[ACC, j], (-w / b1[MASS, j]) * F)
 
 
+@cached
 @ti.kernel
 def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
     ti.loop_config(serialize=serial)

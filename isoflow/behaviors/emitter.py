@@ -51,6 +51,7 @@ from ..errors import ParamError
 from ..params import Param
 from ..swarm import (ACC, AGE, COLOR, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, SIZE, VEL)
 from .base import Behavior
+from ..launch import cached
 
 vec3 = ti.math.vec3
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
@@ -123,6 +124,7 @@ def _write_new(f3: ti.template(), f1: ti.template(), i1: ti.template(), i: ti.i3
     i1[ID, i] = aid
 
 
+@cached
 @ti.kernel
 def _append(f3: ND3, f1: ND1, i1: NDI, start: ti.i32, count: ti.i32, first_id: ti.i32, d3: D3, d1: D1, di: DI,
             u: UNI, disc: DISC, seed: ti.i32, t_first: ti.f32, t_per: ti.f32, per_layer: ti.i32,
@@ -132,6 +134,7 @@ def _append(f3: ND3, f1: ND1, i1: NDI, start: ti.i32, count: ti.i32, first_id: t
         _write_new(f3, f1, i1, start + q, q, first_id, d3, d1, di, u, disc, seed, t_first, t_per, per_layer)
 
 
+@cached
 @ti.kernel
 def _scan_oldest(f1: ND1, i1: NDI, n: ti.i32, below: ti.i32, out: CNT, serial: ti.template()):
     """out[0] = dead agents, out[1] = smallest id among alive agents with id < below."""
@@ -151,6 +154,7 @@ def _scan_oldest(f1: ND1, i1: NDI, n: ti.i32, below: ti.i32, out: CNT, serial: t
             ti.atomic_min(out[1], oldest)
 
 
+@cached
 @ti.kernel
 def _replace(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, below: ti.i32, threshold: ti.i32, m: ti.i32, q0: ti.i32,
              first_id: ti.i32, cnt: CNT, d3: D3, d1: D1, di: DI, u: UNI, disc: DISC, seed: ti.i32, t_first: ti.f32,
@@ -398,6 +402,7 @@ def _no_compaction_when_empty(s) -> None:
 SHAPES = ("box", "sphere", "halfspace")
 
 
+@cached
 @ti.kernel
 def _kill(f3: ND3, f1: ND1, n: ti.i32, shape: ti.i32, ax: ti.f32, ay: ti.f32, az: ti.f32, bx: ti.f32, by: ti.f32,
           bz: ti.f32, r: ti.f32, invert: ti.i32, serial: ti.template()) -> ti.i32:

@@ -41,6 +41,7 @@ from ..errors import ParamError
 from ..params import Param
 from ..swarm import ACC, ND3, POS, VEL
 from .base import Behavior
+from ..launch import cached
 
 vec3 = ti.math.vec3
 ivec3 = ti.math.ivec3
@@ -101,6 +102,7 @@ def sample(vals: ti.template(), info: ti.template(), x: vec3, ox: ti.f32, oy: ti
     return v
 
 
+@cached
 @ti.kernel
 def _field_force(f3: ND3, n: ti.i32, vals: VALS, info: INFO, mode: ti.i32, strength: ti.f32, drag: ti.f32,
                  ox: ti.f32, oy: ti.f32, oz: ti.f32, serial: ti.template()):
@@ -113,6 +115,7 @@ def _field_force(f3: ND3, n: ti.i32, vals: VALS, info: INFO, mode: ti.i32, stren
             f3[ACC, i] += drag * (F - f3[VEL, i])
 
 
+@cached
 @ti.kernel
 def _sample_points(pts: ti.types.ndarray(dtype=vec3, ndim=1), out: ti.types.ndarray(dtype=vec3, ndim=1),
                    vals: VALS, info: INFO):
@@ -121,6 +124,7 @@ def _sample_points(pts: ti.types.ndarray(dtype=vec3, ndim=1), out: ti.types.ndar
 
 
 # -- splatting agents into a grid ----------------------------------------------------------
+@cached
 @ti.kernel
 def _clear(num: VALS, wsum: WGT):
     for I in ti.grouped(wsum):
@@ -128,6 +132,7 @@ def _clear(num: VALS, wsum: WGT):
         wsum[I] = 0.0
 
 
+@cached
 @ti.kernel
 def _splat(f3: ND3, n: ti.i32, num: VALS, wsum: WGT, info: INFO, serial: ti.template()):
     ti.loop_config(serialize=serial)
@@ -145,6 +150,7 @@ def _splat(f3: ND3, n: ti.i32, num: VALS, wsum: WGT, info: INFO, serial: ti.temp
                     ti.atomic_add(wsum[ix, iy, iz], w)
 
 
+@cached
 @ti.kernel
 def _blend(vals: VALS, num: VALS, wsum: WGT, keep: ti.f32, follow: ti.f32):
     """vals = keep * vals, then toward the splatted mean velocity by follow * coverage;
@@ -160,6 +166,7 @@ def _blend(vals: VALS, num: VALS, wsum: WGT, keep: ti.f32, follow: ti.f32):
         vals[I] = f
 
 
+@cached
 @ti.kernel
 def _diffuse(src: VALS, dst: VALS, k: ti.f32, repeat: ti.i32):
     """dst = src + k * (sum of neighbours - count * src): explicit diffusion, walls or periodic."""

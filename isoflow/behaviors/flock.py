@@ -78,6 +78,7 @@ from .. import rng
 from .base import Behavior
 from ..sdf import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
 from .fluid import UNI
+from ..launch import cached
 
 vec3 = ti.math.vec3
 
@@ -179,6 +180,7 @@ def box_push(x: vec3, lo: vec3, hi: vec3, margin: ti.f32) -> vec3:
     return p
 
 
+@cached
 @ti.kernel
 def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wrow: ti.i32,
                 seed: ti.i32, serial: ti.template()):
@@ -318,6 +320,7 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
         f3[ACC, i] += a
 
 
+@cached
 @ti.kernel
 def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: ti.i32, step: ti.i32,
                  seed: ti.i32, dt: ti.f32, serial: ti.template()):

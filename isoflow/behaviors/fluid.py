@@ -45,6 +45,7 @@ from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
 from .base import Behavior
+from ..launch import cached
 
 vec3 = ti.math.vec3
 ivec3 = ti.math.ivec3
@@ -234,6 +235,7 @@ def _pass_constants(grid: ti.template(), u: ti.template()):
     return load_grid(grid), coeffs_from(u, 0), fluid_params(u), sdf_info(u, U_SDF), wall_params(u)
 
 
+@cached
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                   by_cell: ti.template(), eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
@@ -284,6 +286,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
             _store_density(a, rho, f3, f1, fp, eos, aux)
 
 
+@cached
 @ti.kernel
 def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                   out: ti.types.ndarray(dtype=ti.f32, ndim=1), nbr: NBR, nn: IDX, aux: AUX,
@@ -392,6 +395,7 @@ def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.te
     return ap, av, alj
 
 
+@cached
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                 nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,

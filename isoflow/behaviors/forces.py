@@ -17,6 +17,7 @@ from ..errors import ParamError
 from ..params import Param
 from ..swarm import ACC, ID, ND3, NDI, POS, VEL
 from .base import Behavior
+from ..launch import cached
 
 vec3 = ti.math.vec3
 
@@ -32,6 +33,7 @@ class Gravity(Behavior):
         return self.g
 
 
+@cached
 @ti.kernel
 def _spring(f3: ND3, n: ti.i32, center: vec3, k: ti.f32):
     for i in range(n):
@@ -62,6 +64,7 @@ class Spring(Behavior):
 # -- drag, attractors, jitter, speed limit, damping ------------------------------------
 
 
+@cached
 @ti.kernel
 def _drag(f3: ND3, n: ti.i32, lin: ti.f32, quad: ti.f32, wx: ti.f32, wy: ti.f32, wz: ti.f32,
           serial: ti.template()):
@@ -95,6 +98,7 @@ class Drag(Behavior):
 FALLOFFS = ("constant", "linear", "smooth", "inverse_square")
 
 
+@cached
 @ti.kernel
 def _attract(f3: ND3, n: ti.i32, px: ti.f32, py: ti.f32, pz: ti.f32, strength: ti.f32, radius: ti.f32,
              falloff: ti.i32, soft: ti.f32, serial: ti.template()):
@@ -153,6 +157,7 @@ class Repulsor(Attractor):
     reach = Param(0.5, min=0.0, max=1e6, doc="no effect beyond this distance (0: reaches everywhere)")
 
 
+@cached
 @ti.kernel
 def _jitter(f3: ND3, i1: NDI, n: ti.i32, amp: ti.f32, ax: ti.f32, ay: ti.f32, az: ti.f32, step: ti.i32,
             seed: ti.i32, serial: ti.template()):
@@ -193,6 +198,7 @@ class Jitter(Behavior):
                 backend.serial(s.n))
 
 
+@cached
 @ti.kernel
 def _limit_speed(f3: ND3, n: ti.i32, vmax: ti.f32, vmin: ti.f32, serial: ti.template()):
     ti.loop_config(serialize=serial)
@@ -220,6 +226,7 @@ class SpeedLimit(Behavior):
             _limit_speed(s.f3, s.n, self.max_speed, self.min_speed, backend.serial(s.n))
 
 
+@cached
 @ti.kernel
 def _damp(f3: ND3, n: ti.i32, factor: ti.f32, serial: ti.template()):
     ti.loop_config(serialize=serial)

@@ -57,6 +57,7 @@ from .drawlist import DrawList, Lines, Mesh, Particles
 from .settings import RenderSettings
 from .shading import (D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_TIME, D_USE_COLOR, DRAW_SLOTS, Particle,
                       Shader, load_shader, read_uniform)
+from ..launch import cached
 
 vec3 = ti.math.vec3
 FU = ti.types.ndarray(dtype=ti.f32, ndim=1)
@@ -141,6 +142,7 @@ def particle_kernel(shader: Shader):
         return kern
     shade, UT, layout, lighting = shader.shade, shader.uniform_struct, shader.layout, shader.lighting
 
+    @cached
     @ti.kernel
     def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, serial: ti.template()):
         W = ti.cast(fu[F_W], ti.i32)
@@ -293,6 +295,7 @@ def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), va, v
                         emit(buf, px, py, pack(d, color))
 
 
+@cached
 @ti.kernel
 def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc: ACCB, transparent: ti.i32,
                 serial: ti.template()):
@@ -345,6 +348,7 @@ def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc:
 
 
 # -- lines -----------------------------------------------------------------------------
+@cached
 @ti.kernel
 def line_kernel(pts: V3, ns: ti.i32, fu: FU, lu: FU, buf: BUF, serial: ti.template()):
     """Depth-tested segments ``pts[2s] - pts[2s+1]``, ``lu[M_WIDTH]`` pixels wide, unlit."""
@@ -402,6 +406,7 @@ def line_kernel(pts: V3, ns: ti.i32, fu: FU, lu: FU, buf: BUF, serial: ti.templa
 
 
 # -- resolve ---------------------------------------------------------------------------
+@cached
 @ti.kernel
 def _clear(buf: BUF, acc: ACCB):
     for x, y in buf:
@@ -410,6 +415,7 @@ def _clear(buf: BUF, acc: ACCB):
             acc[x, y, k] = 0.0
 
 
+@cached
 @ti.kernel
 def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, fu: FU, serial: ti.template()):
     """Background, transparent blend, write both images, clear the buffers."""

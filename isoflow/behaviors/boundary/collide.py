@@ -16,8 +16,10 @@ from ..base import Behavior
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import U_SDF
 from .common import as_boundaries, geometry_of
+from ...launch import cached
 
 
+@cached
 @ti.kernel
 def _collide(f3: ND3, n: ti.i32, sdf: SDF3, u: ti.types.ndarray(dtype=ti.f32, ndim=1), margin: ti.f32,
              restitution: ti.f32, friction: ti.f32, serial: ti.template()):

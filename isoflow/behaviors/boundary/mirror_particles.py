@@ -40,6 +40,7 @@ from ...params import Param
 from ...swarm import ACC, AGE, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
 from ..fluid import Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
+from ...launch import cached
 
 MAX_PLANES = 16
 PLANES = ti.types.ndarray(dtype=ti.f32, ndim=2)
@@ -58,6 +59,7 @@ def _wall(planes: ti.template(), p: ti.i32, x: ti.math.vec3, pad: ti.f32):
     return (x - o).dot(nrm), nrm, covered
 
 
+@cached
 @ti.kernel
 def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, cutoff: ti.f32,
                   m3: ND3, m1: ND1, mi: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
@@ -85,6 +87,7 @@ def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, 
             m1[LIFETIME, slot] = -1.0   # dead: dropped by the binning
 
 
+@cached
 @ti.kernel
 def _mirror_repulsion(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, r0: ti.f32, D: ti.f32,
                       serial: ti.template()):
@@ -103,6 +106,7 @@ def _mirror_repulsion(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, r0: t
         f3[ACC, i] += a
 
 
+@cached
 @ti.kernel
 def _copy_state(f1: ND1, m1: ND1, mi: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
     ti.loop_config(serialize=serial)

@@ -50,10 +50,12 @@ from ...swarm import ND3, POS, VEL
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
+from ...launch import cached
 
 NZ = 64
 
 
+@cached
 @ti.kernel
 def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32, serial: ti.template()):
     """Eq. 18 integrated over the step: x += (d - phi) n, and the velocity into the wall, at
