@@ -182,30 +182,35 @@ def test_density_pressure_and_accelerations_equal_the_seed_equations(eos):
 
 @pytest.mark.parametrize("walls", ["none", "wall_weights", "virtual_particles", "mirror_particles"])
 @pytest.mark.parametrize("cell_size", [None, 0.03])
-def test_density_pass_grouped_by_cell_equals_one_agent_at_a_time(monkeypatch, walls, cell_size):
-    """The CPU's cell-grouped density pass (cells >= h: nine shared rows; finer cells: the
-    per-agent rows) visits the same neighbours in the same order as the GPU layout: same bits."""
+def test_passes_grouped_by_cell_equal_one_agent_at_a_time(monkeypatch, walls, cell_size):
+    """The CPU's cell-grouped passes (cells >= h: chunks of agents tested together against the
+    cell's nine rows; finer cells: per-agent rows) sum the same neighbours in the same order as
+    the GPU layout: the same results up to float rounding."""
     import isoflow.behaviors.fluid as fluid_module
     from isoflow.behaviors import Gravity
     from isoflow.behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
 
-    def run(by_cell):
+    def run(by_cell, steps):
         monkeypatch.setattr(fluid_module, "BY_CELL", by_cell)
         st = Stage()
         st.space("space", bounds=((0.0, 0.0, 0.0), (0.5, 0.4, 0.3)), cell_size=cell_size)
         f = st.swarm("fluid", 600)
         s, h = 0.02, 0.04
-        f.add_block(origin=(0.02, 0.02, 0.02), size=(0.2, 0.14, 0.16), spacing=s, mass=block_mass(1000.0, s, h))
+        f.add_block(origin=(0.02, 0.02, 0.02), size=(0.2, 0.14, 0.16), spacing=s, mass=block_mass(1100.0, s, h))
+        f.set("vel", np.random.default_rng(1).normal(0, 0.2, (f.n, 3)).astype(np.float32))
         f.behave(Fluid(smoothing=h, viscosity=1.0), Gravity())
         if walls != "none":
             method = {"wall_weights": WallWeights, "virtual_particles": VirtualParticles,
                       "mirror_particles": MirrorParticles}[walls]
             f.behave(method(Box(size=(0.5, 0.4, 0.3), center=(0.25, 0.2, 0.15))))
-        for _ in range(5):
-            st.substep(1e-3)
+        for _ in range(steps):
+            st.substep(2e-4)
         return {k: f.get(k) for k in ("id", "pos", "vel", "density", "pressure", "acc")}
 
-    a, b = run(True), run(False)
-    for k in a:
-        assert np.array_equal(a[k], b[k]), k
-    assert a["density"].min() > 0
+    for steps, tol in ((1, 1e-5), (5, 1e-4)):
+        a, b = run(True, steps), run(False, steps)
+        assert np.array_equal(a["id"], b["id"])
+        for k in ("pos", "vel", "density", "pressure", "acc"):
+            scale = np.abs(b[k]).max()
+            assert np.abs(a[k] - b[k]).max() <= tol * scale, (k, steps)
+        assert b["pressure"].max() > 1.0 and np.abs(b["acc"]).max() > 1.0   # the sums were not trivial

@@ -76,8 +76,14 @@ vec9 = ti.types.vector(9, ti.f32)
 AUX = ti.types.ndarray(dtype=vec9, ndim=1)
 #: neighbours recorded per agent by the density pass for the force pass
 MAX_LISTED = 64
-#: density pass grouped by cell (see _density_pass): None = on the CPU only; tests set it
+#: density and force passes grouped by cell (see _density_pass): None = on the CPU only; tests set it
 BY_CELL = None
+#: agents per chunk of the grouped passes: the lanes of one 128-bit vector register
+LANES = 4
+#: masked candidates one chunk records for the force pass (beyond them it scans the cells)
+MAX_MASKED = 96
+vecL = ti.types.vector(LANES, ti.f32)
+ivecL = ti.types.vector(LANES, ti.i32)
 ZR, ZG, ZV = 0, 1, 2
 
 
@@ -230,6 +236,105 @@ def _store_density(i: ti.i32, rho: ti.f32, f3: ti.template(), f1: ti.template(),
 
 
 @ti.func
+def _cell_rows(cs: ti.template(), g: ti.template(), c: ivec3, h: ti.f32):
+    """The nine row ranges every agent of cell ``c`` searches (dz outer, dy inner, as
+    :func:`_density_and_list`), when ``reach(h, g) == 1``."""
+    x0, x1 = cell_span(g, c, h)
+    B = ti.Vector([0] * 9, ti.i32)
+    E = ti.Vector([0] * 9, ti.i32)
+    for r in ti.static(range(9)):
+        B[r], E[r] = span_range(cs, g, c, x0, x1, r % 3 - 1, r // 3 - 1)
+    return B, E
+
+
+@ti.func
+def _chunk_lanes(base: ti.i32, last: ti.i32, f3: ti.template(), row: ti.template(), far: ti.f32):
+    """Row ``row`` (a vec3) of the agents ``base .. base+LANES-1`` (those before ``last``), one
+    vector per component; missing lanes get ``far``."""
+    X, Y, Z = vecL(far), vecL(far), vecL(far)
+    for l in ti.static(range(LANES)):
+        if base + l < last:
+            p = f3[row, base + l]
+            X[l], Y[l], Z[l] = p[0], p[1], p[2]
+    return X, Y, Z
+
+
+@ti.func
+def _lane_bits():
+    bits = vecL(0.0)
+    for l in ti.static(range(LANES)):
+        bits[l] = float(1 << l)
+    return bits
+
+
+@ti.func
+def _chunk_density(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
+                   f1: ti.template(), k: ti.template(), lists: ti.template(), counts: ti.template()) -> vecL:
+    """eq. 6 for up to LANES agents of one cell at once, one lane each: every candidate of the
+    cell's rows is loaded once and tested against all lanes in one vector (missing lanes sit
+    far away). Each candidate within ``h`` of some lane (other than itself) is recorded for the
+    force pass as ``j << LANES | lane mask`` in row ``base`` of ``lists``; past the row's
+    capacity the stores land in its last column and the count runs on (then the force pass
+    scans the cells)."""
+    X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
+    me = ivecL(-1)
+    for l in ti.static(range(LANES)):
+        me[l] = base + l
+    bits = _lane_bits()
+    acc = vecL(0.0)
+    cnt = 0
+    cap = lists.shape[1] - 1
+    for r in ti.static(range(9)):
+        for j in range(B[r], E[r]):
+            pj = f3[POS, j]
+            dx, dy, dz = X - pj[0], Y - pj[1], Z - pj[2]
+            q = ti.max(k.h2 - (dx * dx + dy * dy + dz * dz), 0.0)   # (h^2 - r^2) inside, 0 beyond
+            acc += k.poly6 * q * q * q * f1[MASS, j]                 # poly6(r2) * m_j, as _row_density
+            mask = ti.cast(ti.select((q > 0.0) & (me != j), bits, vecL(0.0)).sum(), ti.i32)
+            lists[base, ti.min(cnt, cap)] = (j << LANES) | mask
+            cnt += ti.cast(mask != 0, ti.i32)
+    counts[base] = cnt
+    return acc
+
+
+@ti.func
+def _chunk_pair_sums(base: ti.i32, last: ti.i32, nm: ti.i32, f3: ti.template(), aux: ti.template(),
+                     k: ti.template(), lists: ti.template()):
+    """:func:`_listed_pair_sums` for the lanes of a chunk over its ``nm`` masked candidates:
+    rows 0-2 sum m_j grad W, rows 3-5 sum (m p / rho^2)_j grad W, rows 6-8 sum (m / rho)_j
+    lap W (v_j - v_i); one column per lane."""
+    X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
+    VX, VY, VZ = _chunk_lanes(base, last, f3, VEL, 0.0)
+    lane = ivecL(0)
+    for l in ti.static(range(LANES)):
+        lane[l] = l
+    smx, smy, smz = vecL(0.0), vecL(0.0), vecL(0.0)
+    spx, spy, spz = vecL(0.0), vecL(0.0), vecL(0.0)
+    avx, avy, avz = vecL(0.0), vecL(0.0), vecL(0.0)
+    for t in range(nm):
+        pk = lists[base, t]
+        a = aux[pk >> LANES]
+        dx, dy, dz = X - a[0], Y - a[1], Z - a[2]
+        r2 = dx * dx + dy * dy + dz * dz
+        on = (((ivecL(pk) >> lane) & 1) != 0) & (r2 > 0.0)
+        rl = ti.sqrt(ti.max(r2, 1.0e-30))
+        d = ti.max(k.h - rl, 0.0)
+        gc = ti.select(on, -3.0 * k.spiky * d * d / rl, vecL(0.0))     # spiky_grad / r
+        lap = ti.select(on, a[8] * (k.visc_lap * d), vecL(0.0))        # (m / rho)_j viscosity_lap
+        gx, gy, gz = gc * dx, gc * dy, gc * dz
+        smx += a[6] * gx
+        smy += a[6] * gy
+        smz += a[6] * gz
+        spx += a[7] * gx
+        spy += a[7] * gy
+        spz += a[7] * gz
+        avx += lap * (a[3] - VX)
+        avy += lap * (a[4] - VY)
+        avz += lap * (a[5] - VZ)
+    return ti.Matrix.rows([smx, smy, smz, spx, spy, spz, avx, avy, avz])
+
+
+@ti.func
 def _pass_constants(grid: ti.template(), u: ti.template()):
     """The grid, kernel coefficients, fluid, distance-field and wall-weight constants."""
     return load_grid(grid), coeffs_from(u, 0), fluid_params(u), sdf_info(u, U_SDF), wall_params(u)
@@ -245,9 +350,12 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10).
 
     ``by_cell`` (the CPU): the first agent of each cell does all the cell's agents, which share
-    one set of row ranges (:func:`isoflow.space.cell_span`) when the cells are at least ``h``;
-    the same neighbours in the same order, so the same sums to the bit. Elsewhere (GPUs, where
-    one thread per agent keeps the warps even) each agent looks its rows up itself.
+    one set of row ranges (:func:`isoflow.space.cell_span`) when the cells are at least ``h``,
+    in chunks of LANES agents that test each candidate together (:func:`_chunk_density`).
+    ``nbr`` then holds one row of masked candidates per chunk. Elsewhere (GPUs, where one
+    thread per agent keeps the warps even, or cells finer than ``h``) each agent looks its
+    rows up itself and ``nbr`` holds its neighbours. The same sums either way, in the same
+    order, up to float rounding.
 
     The constants are read inside the agent loop. Read before it, Taichi keeps them in its
     global temporaries, and the pair loops reload each one through three pointers for every
@@ -265,20 +373,17 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
             if cs[ci] == i:
                 last = cs[ci + 1]
                 if reach(k.h, g) == 1:
-                    x0, x1 = cell_span(g, c, k.h)
-                    B = ti.Vector([0] * 9, ti.i32)
-                    E = ti.Vector([0] * 9, ti.i32)
-                    for r in ti.static(range(9)):   # dz outer, dy inner, as in _density_and_list
-                        B[r], E[r] = span_range(cs, g, c, x0, x1, r % 3 - 1, r // 3 - 1)
-                    for a in range(first, last):
-                        xa = f3[POS, a]
-                        acc, cnt = 0.0, 0
-                        for r in ti.static(range(9)):
-                            acc, cnt = _row_density(a, xa, B[r], E[r], f3, f1, k, nbr, acc, cnt)
-                        nn[a] = cnt
-                        rho = _boundary_density(acc, xa, fp, False, g, k, use_bp, b3, b1, bcs, use_mp, m3, m1,
-                                                mcs, use_ww, sdf, si, zt, wp)
-                        _store_density(a, rho, f3, f1, fp, eos, aux)
+                    B, E = _cell_rows(cs, g, c, k.h)
+                    base = first
+                    while base < last:
+                        acc = _chunk_density(base, last, B, E, f3, f1, k, nbr, nn)
+                        for l in range(LANES):
+                            a = base + l
+                            if a < last:
+                                rho = _boundary_density(acc[l], f3[POS, a], fp, False, g, k, use_bp, b3, b1, bcs,
+                                                        use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+                                _store_density(a, rho, f3, f1, fp, eos, aux)
+                        base += LANES
                     last = first    # done
         for a in range(first, last):
             rho = _total(a, f3[POS, a], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
@@ -395,44 +500,88 @@ def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.te
     return ap, av, alj
 
 
+@ti.func
+def _force_finish(i: ti.i32, xi: vec3, vi: vec3, rhoi: ti.f32, pti: ti.f32, ap: vec3, av: vec3, f3: ti.template(),
+                  u: ti.template(), g: ti.template(), k: ti.template(), fp: ti.template(), bp: ti.template(),
+                  use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                  use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                  use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
+                  wp: ti.template()):
+    """The boundary methods' terms, then eq. 8 and eq. 11/12 as accelerations."""
+    extra = vec3(0.0)
+    if ti.static(use_bp):
+        bap, bav, blj = _boundary_sums(xi, vi, pti, b3, b1, bcs, g, k, bp)
+        ap += bap
+        av += bav
+        extra += blj
+    if ti.static(use_mp):
+        map_, mav = _pair_sums(xi, vi, pti, i, False, m3, m1, mcs, g, k)
+        ap += map_
+        av += mav
+    if ti.static(use_ww):
+        phi, nrm = sdf_value_normal(sdf, si, xi)
+        if phi < wp.dmax:
+            # wall particles lie along -n: the spiky-gradient sum points along -n
+            if wp.pgrad:
+                ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
+            av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
+    f3[ACC, i] += -u[U_GCORR] * ap + (fp.mu / rhoi) * av + extra
+
+
 @cached
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
-                use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
+                by_cell: ti.template(), nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1,
+                bcs: IDX, use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+    """Pressure (eq. 8) and viscosity (eqs. 11, 12) over the neighbours the density pass
+    recorded in ``nbr`` (laid out as ``by_cell`` says: see :func:`_density_pass`)."""
     bp = boundary_params(u)  # outside the loop: in registers it made type I walls 2x slower (measured)
     ti.loop_config(serialize=serial)
     for i in range(n):
         g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
-        xi = f3[POS, i]
-        vi = f3[VEL, i]
-        rhoi = f1[DENSITY, i]
-        pti = f1[PRESSURE, i] / (rhoi * rhoi)
-        ap, av = vec3(0.0), vec3(0.0)
-        cnt = nn[i]
-        if cnt <= nbr.shape[1]:
-            ap, av = _listed_pair_sums(xi, vi, pti, i, f3, aux, k, nbr, cnt)
-        else:   # more neighbours than the list holds (a compressed spot): scan the cells
-            ap, av = _pair_sums(xi, vi, pti, i, True, f3, f1, cs, g, k)
-        extra = vec3(0.0)
-        if ti.static(use_bp):
-            bap, bav, blj = _boundary_sums(xi, vi, pti, b3, b1, bcs, g, k, bp)
-            ap += bap
-            av += bav
-            extra += blj
-        if ti.static(use_mp):
-            map_, mav = _pair_sums(xi, vi, pti, i, False, m3, m1, mcs, g, k)
-            ap += map_
-            av += mav
-        if ti.static(use_ww):
-            phi, nrm = sdf_value_normal(sdf, si, xi)
-            if phi < wp.dmax:
-                # wall particles lie along -n: the spiky-gradient sum points along -n
-                if wp.pgrad:
-                    ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
-                av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
-        f3[ACC, i] += -u[U_GCORR] * ap + (fp.mu / rhoi) * av + extra
+        first, last = i, i + 1
+        if ti.static(by_cell):
+            c = cell_coord(f3[POS, i], g)
+            ci = cell_index(c, g)
+            first, last = i, i      # nothing to do unless i begins its cell
+            if cs[ci] == i:
+                last = cs[ci + 1]
+                if reach(k.h, g) == 1:
+                    base = first
+                    while base < last:
+                        nm = nn[base]
+                        S = ti.Matrix.zero(ti.f32, 9, LANES)
+                        if nm < nbr.shape[1]:
+                            S = _chunk_pair_sums(base, last, nm, f3, aux, k, nbr)
+                        for l in range(LANES):
+                            a = base + l
+                            if a < last:
+                                xa, va = f3[POS, a], f3[VEL, a]
+                                rhoa = f1[DENSITY, a]
+                                pta = f1[PRESSURE, a] / (rhoa * rhoa)
+                                ap, av = vec3(0.0), vec3(0.0)
+                                if nm < nbr.shape[1]:
+                                    ap = pta * vec3(S[0, l], S[1, l], S[2, l]) + vec3(S[3, l], S[4, l], S[5, l])
+                                    av = vec3(S[6, l], S[7, l], S[8, l])
+                                else:   # more candidates than the row holds (a compressed spot)
+                                    ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
+                                _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1,
+                                              bcs, use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+                        base += LANES
+                    last = first    # done
+        for a in range(first, last):
+            xa, va = f3[POS, a], f3[VEL, a]
+            rhoa = f1[DENSITY, a]
+            pta = f1[PRESSURE, a] / (rhoa * rhoa)
+            ap, av = vec3(0.0), vec3(0.0)
+            cnt = nn[a]
+            if cnt <= nbr.shape[1]:
+                ap, av = _listed_pair_sums(xa, va, pta, a, f3, aux, k, nbr, cnt)
+            else:   # more neighbours than the list holds (a compressed spot): scan the cells
+                ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
+            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1, bcs,
+                          use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
 
 
 _DUMMY: dict = {}
@@ -588,12 +737,13 @@ class Fluid(Behavior):
         cs = sp.cell_start(s)
         serial = backend.serial(s.n, heavy=True)
         shepard = bool(self.normalize_density)
-        if self._nbr is None or self._nbr.shape[0] < s.capacity:
-            self._nbr = ti.ndarray(ti.i32, (s.capacity, MAX_LISTED))
+        by_cell = backend.on_cpu() if BY_CELL is None else bool(BY_CELL)
+        cols = MAX_MASKED + 1 if by_cell else MAX_LISTED   # +1: the column that takes the overflow
+        if self._nbr is None or self._nbr.shape[0] < s.capacity or self._nbr.shape[1] != cols:
+            self._nbr = ti.ndarray(ti.i32, (s.capacity, cols))
             self._nn = ti.ndarray(ti.i32, s.capacity)
             self._aux = ti.Vector.ndarray(9, ti.f32, s.capacity)
         nbr, nn, aux = self._nbr, self._nn, self._aux
-        by_cell = backend.on_cpu() if BY_CELL is None else bool(BY_CELL)
         _density_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, by_cell, not shepard, nbr, nn, aux,
                       *bp, *mp, *ww)
         if shepard:
@@ -602,7 +752,7 @@ class Fluid(Behavior):
             _shepard_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, self._rho, nbr, nn, aux, *bp, *mp, *ww)
         for b in boundaries:
             b.after_density(self)
-        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, nbr, nn, aux, *bp, *mp, *ww)
+        _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, by_cell, nbr, nn, aux, *bp, *mp, *ww)
         for b in boundaries:
             b.after_forces(self, dt)
 
