@@ -304,7 +304,8 @@ def part_startup(args) -> None:
 def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
-    parts = args.only or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup"]
+    parts = [p.strip() for o in (args.only or []) for p in o.split(",") if p.strip()]   # --only a,b --only c
+    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup"]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         from .errors import IsoflowError
