@@ -83,7 +83,6 @@ LANES = 4
 #: masked candidates one chunk records for the force pass (beyond them it scans the cells)
 MAX_MASKED = 96
 vecL = ti.types.vector(LANES, ti.f32)
-ivecL = ti.types.vector(LANES, ti.i32)
 ZR, ZG, ZV = 0, 1, 2
 
 
@@ -260,27 +259,15 @@ def _chunk_lanes(base: ti.i32, last: ti.i32, f3: ti.template(), row: ti.template
 
 
 @ti.func
-def _lane_bits():
-    bits = vecL(0.0)
-    for l in ti.static(range(LANES)):
-        bits[l] = float(1 << l)
-    return bits
-
-
-@ti.func
 def _chunk_density(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
                    f1: ti.template(), k: ti.template(), lists: ti.template(), counts: ti.template()) -> vecL:
     """eq. 6 for up to LANES agents of one cell at once, one lane each: every candidate of the
-    cell's rows is loaded once and tested against all lanes in one vector (missing lanes sit
-    far away). Each candidate within ``h`` of some lane (other than itself) is recorded for the
-    force pass as ``j << LANES | lane mask`` in row ``base`` of ``lists``; past the row's
-    capacity the stores land in its last column and the count runs on (then the force pass
-    scans the cells)."""
+    cell's rows is loaded once and tested against all lanes (missing lanes sit far away).
+    Each candidate within ``h`` of some lane is recorded for the force pass in row ``base`` of
+    ``lists`` (past the row's capacity the stores land in its last column and the count runs
+    on; then the force pass scans the cells). No per-lane mask: there a candidate beyond ``h``
+    of a lane adds exactly zero to that lane's sums. poly6's constant is applied once at the end."""
     X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
-    me = ivecL(-1)
-    for l in ti.static(range(LANES)):
-        me[l] = base + l
-    bits = _lane_bits()
     acc = vecL(0.0)
     cnt = 0
     cap = lists.shape[1] - 1
@@ -289,38 +276,37 @@ def _chunk_density(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(
             pj = f3[POS, j]
             dx, dy, dz = X - pj[0], Y - pj[1], Z - pj[2]
             q = ti.max(k.h2 - (dx * dx + dy * dy + dz * dz), 0.0)   # (h^2 - r^2) inside, 0 beyond
-            acc += k.poly6 * q * q * q * f1[MASS, j]                 # poly6(r2) * m_j, as _row_density
-            mask = ti.cast(ti.select((q > 0.0) & (me != j), bits, vecL(0.0)).sum(), ti.i32)
-            lists[base, ti.min(cnt, cap)] = (j << LANES) | mask
-            cnt += ti.cast(mask != 0, ti.i32)
+            acc += q * q * q * f1[MASS, j]
+            near = q[0]
+            for l in ti.static(range(1, LANES)):
+                near = ti.max(near, q[l])
+            lists[base, ti.min(cnt, cap)] = j
+            cnt += ti.cast(near > 0.0, ti.i32)
     counts[base] = cnt
-    return acc
+    return acc * k.poly6
 
 
 @ti.func
 def _chunk_pair_sums(base: ti.i32, last: ti.i32, nm: ti.i32, f3: ti.template(), aux: ti.template(),
                      k: ti.template(), lists: ti.template()):
-    """:func:`_listed_pair_sums` for the lanes of a chunk over its ``nm`` masked candidates:
+    """:func:`_listed_pair_sums` for the lanes of a chunk over its ``nm`` recorded candidates:
     rows 0-2 sum m_j grad W, rows 3-5 sum (m p / rho^2)_j grad W, rows 6-8 sum (m / rho)_j
-    lap W (v_j - v_i); one column per lane."""
+    lap W (v_j - v_i); one column per lane. A candidate beyond ``h`` of a lane has ``h - r``
+    clamped to 0, so both kernels' terms are exactly zero there; r = 0 (the lane itself) is
+    skipped as in :func:`_listed_pair_sums`."""
     X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
     VX, VY, VZ = _chunk_lanes(base, last, f3, VEL, 0.0)
-    lane = ivecL(0)
-    for l in ti.static(range(LANES)):
-        lane[l] = l
     smx, smy, smz = vecL(0.0), vecL(0.0), vecL(0.0)
     spx, spy, spz = vecL(0.0), vecL(0.0), vecL(0.0)
     avx, avy, avz = vecL(0.0), vecL(0.0), vecL(0.0)
     for t in range(nm):
-        pk = lists[base, t]
-        a = aux[pk >> LANES]
+        a = aux[lists[base, t]]
         dx, dy, dz = X - a[0], Y - a[1], Z - a[2]
         r2 = dx * dx + dy * dy + dz * dz
-        on = (((ivecL(pk) >> lane) & 1) != 0) & (r2 > 0.0)
         rl = ti.sqrt(ti.max(r2, 1.0e-30))
-        d = ti.max(k.h - rl, 0.0)
-        gc = ti.select(on, -3.0 * k.spiky * d * d / rl, vecL(0.0))     # spiky_grad / r
-        lap = ti.select(on, a[8] * (k.visc_lap * d), vecL(0.0))        # (m / rho)_j viscosity_lap
+        d = ti.select(r2 > 0.0, ti.max(k.h - rl, 0.0), 0.0)
+        gc = -3.0 * k.spiky * d * d / rl      # spiky_grad / r
+        lap = a[8] * (k.visc_lap * d)         # (m / rho)_j viscosity_lap
         gx, gy, gz = gc * dx, gc * dy, gc * dz
         smx += a[6] * gx
         smy += a[6] * gy
