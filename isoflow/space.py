@@ -150,6 +150,45 @@ def span_range(cell_start: ti.template(), g: ti.template(), c: ivec3, x0: ti.i32
     return b, e
 
 
+#: agents per chunk of the cell-grouped passes: the lanes of one 128-bit vector register
+LANES = 4
+vecL = ti.types.vector(LANES, ti.f32)
+#: whether behaviors run their neighbour passes grouped by cell (see :func:`cell_rows`):
+#: None = on the CPU only (on a GPU one thread per agent keeps the warps even); tests set it
+BY_CELL = None
+
+
+def grouped_by_cell() -> bool:
+    """Whether this run's neighbour passes go a cell at a time (:data:`BY_CELL`)."""
+    return backend.on_cpu() if BY_CELL is None else bool(BY_CELL)
+
+
+@ti.func
+def cell_rows(cell_start: ti.template(), g: ti.template(), c: ivec3, radius: ti.f32):
+    """The nine row ranges that every agent of cell ``c`` searches within ``radius`` (dz outer,
+    dy inner, as the ``row_range`` pattern visits them), when ``reach(radius, g) == 1``: the
+    agents of a cell share them, so a pass can take a cell's agents together, in chunks of
+    :data:`LANES` that test each candidate in one vector (:func:`chunk_lanes`)."""
+    x0, x1 = cell_span(g, c, radius)
+    B = ti.Vector([0] * 9, ti.i32)
+    E = ti.Vector([0] * 9, ti.i32)
+    for r in ti.static(range(9)):
+        B[r], E[r] = span_range(cell_start, g, c, x0, x1, r % 3 - 1, r // 3 - 1)
+    return B, E
+
+
+@ti.func
+def chunk_lanes(base: ti.i32, last: ti.i32, f3: ti.template(), row: ti.template(), far: ti.f32):
+    """Row ``row`` (a vec3) of the agents ``base .. base+LANES-1`` (those before ``last``), one
+    vector per component; missing lanes get ``far``."""
+    X, Y, Z = vecL(far), vecL(far), vecL(far)
+    for l in ti.static(range(LANES)):
+        if base + l < last:
+            p = f3[row, base + l]
+            X[l], Y[l], Z[l] = p[0], p[1], p[2]
+    return X, Y, Z
+
+
 # -- binning kernels ----------------------------------------------------------
 @cached
 @ti.kernel

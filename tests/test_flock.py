@@ -134,22 +134,30 @@ def test_field_of_view_excludes_agents_behind():
 
 
 # -- grid neighbours == brute force -------------------------------------------------------
-@pytest.mark.parametrize("world,fov", [("open", 250.0), ("wrap", 250.0), ("open", 120.0)])
-def test_grid_flock_matches_brute_force(world, fov):
+@pytest.mark.parametrize("by_cell", [True, False])
+@pytest.mark.parametrize("world,fov,size", [("open", 250.0, 0.8), ("wrap", 250.0, 0.8), ("open", 120.0, 0.8),
+                                            ("open", 250.0, 0.35), ("wrap", 120.0, 0.35)])
+def test_grid_flock_matches_brute_force(monkeypatch, world, fov, size, by_cell):
+    """Both neighbour layouts (the CPU's cell-grouped chunks, the GPU's one agent per thread)
+    against all pairs; the small box packs up to ~20 agents in a cell (several chunks), and
+    some agents at rest see all around."""
+    import isoflow.space as space_module
+    monkeypatch.setattr(space_module, "BY_CELL", by_cell)
     rng = np.random.default_rng(7)
     n = 700
-    x = rng.uniform(0, 0.8, (n, 3))
+    x = rng.uniform(0, size, (n, 3))
     v = rng.normal(0, 0.6, (n, 3))
+    v[:40] = 0.0
     params = dict(separation_radius=0.06, alignment_radius=0.1, cohesion_radius=0.13, fov=fov,
                   separation=1.3, alignment=0.7, cohesion=0.9, seek=0.2, seek_target=(0.3, 0.5, 0.1),
                   max_force=3.0, agility=5.0)
     if world == "wrap":
-        params.update(world="wrap", bounds_lo=(0, 0, 0), bounds_hi=(0.8, 0.8, 0.8))
+        params.update(world="wrap", bounds_lo=(0, 0, 0), bounds_hi=(size, size, size))
     st, s, fl = flock_stage(x, v, **params)
     st.prime()
     ids = s.get("id")
     got = s.get("acc")
-    ref = reference_steering(x[ids], v[ids], fl, box=0.8 if world == "wrap" else None)
+    ref = reference_steering(x[ids], v[ids], fl, box=size if world == "wrap" else None)
     assert np.abs(ref).max() > 1.0
     np.testing.assert_allclose(got, ref, atol=2e-4 * np.abs(ref).max())
 

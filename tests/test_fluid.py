@@ -186,12 +186,12 @@ def test_passes_grouped_by_cell_equal_one_agent_at_a_time(monkeypatch, walls, ce
     """The CPU's cell-grouped passes (cells >= h: chunks of agents tested together against the
     cell's nine rows; finer cells: per-agent rows) sum the same neighbours in the same order as
     the GPU layout: the same results up to float rounding."""
-    import isoflow.behaviors.fluid as fluid_module
+    import isoflow.space as space_module
     from isoflow.behaviors import Gravity
     from isoflow.behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
 
     def run(by_cell, steps):
-        monkeypatch.setattr(fluid_module, "BY_CELL", by_cell)
+        monkeypatch.setattr(space_module, "BY_CELL", by_cell)
         st = Stage()
         st.space("space", bounds=((0.0, 0.0, 0.0), (0.5, 0.4, 0.3)), cell_size=cell_size)
         f = st.swarm("fluid", 600)

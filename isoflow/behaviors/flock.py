@@ -71,7 +71,8 @@ import taichi as ti
 from .. import backend
 from ..errors import ParamError
 from ..params import Param
-from ..space import GridND, cell_coord, load_grid, reach, row_range
+from ..space import (GRID_LEN, LANES, GridND, cell_coord, cell_index, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
+                     reach, row_range, vecL)
 from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .. import rng
@@ -180,144 +181,272 @@ def box_push(x: vec3, lo: vec3, hi: vec3, margin: ti.f32) -> vec3:
     return p
 
 
+@ti.func
+def _heading(v: vec3, cosf: ti.f32):
+    """Speed, heading (x if at rest) and whether the agent sees all around (at rest, or fov 360)."""
+    sp = v.norm()
+    hd = vec3(1.0, 0.0, 0.0)
+    if sp > 1e-6:
+        hd = v / sp
+    return sp, hd, sp <= 1e-6 or cosf <= -1.0
+
+
+@ti.func
+def _image_sums(i: ti.i32, xi: vec3, hd: vec3, see_all: ti.i32, skip_main: ti.template(), f3: ti.template(),
+                cs: ti.template(), g: ti.template(), u: ti.template()):
+    """The neighbour sums of agent i (separation, alignment, cohesion and their counts) over
+    the grid rows around it and, in a wrap world, around its periodic images within the
+    largest radius of a face; with ``skip_main`` the images only (the cell-grouped pass did
+    the agent itself).
+
+    Branch-free: whether a candidate is a neighbour is a coin toss for the branch predictor;
+    masks and an unconditional (streaming) velocity load cost less than the mispredictions."""
+    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
+    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
+    coh_r2 = u[U_COH_R] * u[U_COH_R]
+    rmax = u[U_RMAX]
+    cosf = u[U_COSFOV]
+    cos2 = cosf * cosf
+    world = ti.cast(u[U_WORLD], ti.i32)
+    lo = _u3(u, U_WORLD + 1)
+    hi = _u3(u, U_WORLD + 4)
+    L = hi - lo
+    nsh = 27 if world == 2 else 1
+    sep = vec3(0.0)
+    ali = vec3(0.0)
+    coh = vec3(0.0)
+    nsep, nali, ncoh = 0.0, 0.0, 0.0
+    if rmax > 0.0:
+        for s in range(nsh):
+            sh = vec3(0.0)
+            ok = True
+            main = nsh == 1 or s == 13
+            if ti.static(skip_main):
+                ok = not main
+            if nsh == 27:
+                for d in ti.static(range(3)):
+                    o = (s // (3 ** d)) % 3 - 1
+                    if o == 1:
+                        ok = ok and xi[d] < lo[d] + rmax
+                        sh[d] = L[d]
+                    elif o == -1:
+                        ok = ok and xi[d] > hi[d] - rmax
+                        sh[d] = -L[d]
+            me = i if main else -1
+            if ok:
+                xq = xi + sh
+                c = cell_coord(xq, g)
+                R = reach(rmax, g)
+                for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+                    b, e = row_range(cs, g, c, dy, dz, R)
+                    for j in range(b, e):
+                        dv = f3[POS, j] - xq
+                        vj = f3[VEL, j]
+                        r2 = dv.dot(dv)
+                        dh = dv.dot(hd)
+                        # in the cone: dh >= cosf * |dv|, without the square root
+                        wide = (dh >= 0.0) | (dh * dh <= cos2 * r2)      # cosf < 0 (fov > 180)
+                        narrow = (dh >= 0.0) & (dh * dh >= cos2 * r2)    # cosf >= 0
+                        vis = ti.select(see_all | ti.select(cosf < 0.0, wide, narrow), 1.0, 0.0)
+                        vis = ti.select(j == me, 0.0, vis)                # not itself
+                        ms = ti.select((r2 < sep_r2) & (r2 > 1e-20), vis, 0.0)
+                        ma = ti.select(r2 < ali_r2, vis, 0.0)
+                        mc = ti.select(r2 < coh_r2, vis, 0.0)
+                        sep -= (ms / (r2 + 1e-30)) * dv
+                        ali += ma * vj
+                        coh += mc * dv
+                        nsep += ms
+                        nali += ma
+                        ncoh += mc
+    return sep, ali, coh, nsep, nali, ncoh
+
+
+@ti.func
+def _chunk_sums(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
+                u: ti.template()):
+    """:func:`_image_sums` (the agents themselves, not their periodic images) for up to LANES
+    agents of one cell at once, one lane each, over the cell's nine rows: each candidate is
+    loaded once and tested against every lane. Rows 0-2 separation, 3-5 alignment, 6-8
+    cohesion, 9-11 their counts; one column per lane."""
+    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
+    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
+    coh_r2 = u[U_COH_R] * u[U_COH_R]
+    cosf = u[U_COSFOV]
+    cos2 = cosf * cosf
+    X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
+    HX, HY, HZ = vecL(1.0), vecL(0.0), vecL(0.0)
+    see = ti.Vector([0] * LANES, ti.i32)
+    me = ti.Vector([-1] * LANES, ti.i32)
+    for l in ti.static(range(LANES)):
+        if base + l < last:
+            _sp, hd, see_all = _heading(f3[VEL, base + l], cosf)
+            HX[l], HY[l], HZ[l] = hd[0], hd[1], hd[2]
+            see[l] = ti.cast(see_all, ti.i32)
+            me[l] = base + l
+    sx, sy, sz = vecL(0.0), vecL(0.0), vecL(0.0)
+    ax, ay, az = vecL(0.0), vecL(0.0), vecL(0.0)
+    cx, cy, cz = vecL(0.0), vecL(0.0), vecL(0.0)
+    nsep, nali, ncoh = vecL(0.0), vecL(0.0), vecL(0.0)
+    for r in ti.static(range(9)):
+        for j in range(B[r], E[r]):
+            pj = f3[POS, j]
+            vj = f3[VEL, j]
+            dx, dy, dz = pj[0] - X, pj[1] - Y, pj[2] - Z
+            r2 = dx * dx + dy * dy + dz * dz
+            dh = dx * HX + dy * HY + dz * HZ
+            wide = (dh >= 0.0) | (dh * dh <= cos2 * r2)
+            narrow = (dh >= 0.0) & (dh * dh >= cos2 * r2)
+            cone = narrow
+            if cosf < 0.0:
+                cone = wide
+            vis = ti.select((see != 0) | cone, 1.0, 0.0)
+            vis = ti.select(me == j, 0.0, vis)
+            ms = ti.select((r2 < sep_r2) & (r2 > 1e-20), vis, 0.0)
+            ma = ti.select(r2 < ali_r2, vis, 0.0)
+            mc = ti.select(r2 < coh_r2, vis, 0.0)
+            w = ms / (r2 + 1e-30)
+            sx -= w * dx
+            sy -= w * dy
+            sz -= w * dz
+            ax += ma * vj[0]
+            ay += ma * vj[1]
+            az += ma * vj[2]
+            cx += mc * dx
+            cy += mc * dy
+            cz += mc * dz
+            nsep += ms
+            nali += ma
+            ncoh += mc
+    return ti.Matrix.rows([sx, sy, sz, ax, ay, az, cx, cy, cz, nsep, nali, ncoh])
+
+
 @cached
 @ti.kernel
 def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wrow: ti.i32,
-                seed: ti.i32, serial: ti.template()):
-    """Steering of every rule into acc: a pure function of the state (priming is harmless)."""
+                seed: ti.i32, serial: ti.template(), by_cell: ti.template()):
+    """Steering of every rule into acc: a pure function of the state (priming is harmless).
+
+    ``by_cell`` (the CPU): the first agent of each cell does the cell's agents, in chunks that
+    share the cell's rows (:func:`_chunk_sums`), then each agent's periodic images alone.
+    Elsewhere each agent searches its own rows. The same sums up to float rounding."""
     ti.loop_config(serialize=serial)
     for i in range(n):
         # constants read per agent stay in registers (see fluid._density_pass)
         g = load_grid(grid)
-        si = sdf_info(u, U_SDF)
-        sep_r2 = u[U_SEP_R] * u[U_SEP_R]
-        ali_r2 = u[U_ALI_R] * u[U_ALI_R]
-        coh_r2 = u[U_COH_R] * u[U_COH_R]
         rmax = u[U_RMAX]
-        vmax, fmax, agil, cosf = u[U_VMAX], u[U_FMAX], u[U_AGIL], u[U_COSFOV]
-        vmin = u[U_VMIN]
-        cos2 = cosf * cosf
-        world = ti.cast(u[U_WORLD], ti.i32)
-        lo = _u3(u, U_WORLD + 1)
-        hi = _u3(u, U_WORLD + 4)
-        L = hi - lo
-        nsh = 27 if world == 2 else 1
-        xi = f3[POS, i]
-        vi = f3[VEL, i]
-        sp = vi.norm()
-        see_all = sp <= 1e-6 or cosf <= -1.0
-        hd = vec3(1.0, 0.0, 0.0)
-        if sp > 1e-6:
-            hd = vi / sp
-        sep = vec3(0.0)
-        ali = vec3(0.0)
-        coh = vec3(0.0)
-        nsep, nali, ncoh = 0.0, 0.0, 0.0
-        if rmax > 0.0:
-            for s in range(nsh):
-                sh = vec3(0.0)
-                ok = True
-                if nsh == 27:
-                    for d in ti.static(range(3)):
-                        o = (s // (3 ** d)) % 3 - 1
-                        if o == 1:
-                            ok = ok and xi[d] < lo[d] + rmax
-                            sh[d] = L[d]
-                        elif o == -1:
-                            ok = ok and xi[d] > hi[d] - rmax
-                            sh[d] = -L[d]
-                me = -1
-                if nsh == 1 or s == 13:
-                    me = i
-                if ok:
-                    xq = xi + sh
-                    c = cell_coord(xq, g)
-                    R = reach(rmax, g)
-                    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-                        b, e = row_range(cs, g, c, dy, dz, R)
-                        for j in range(b, e):
-                            # branch-free: whether a candidate is a neighbour is a coin toss
-                            # for the branch predictor; masks and an unconditional (streaming)
-                            # velocity load cost less than the mispredictions
-                            dv = f3[POS, j] - xq
-                            vj = f3[VEL, j]
-                            r2 = dv.dot(dv)
-                            dh = dv.dot(hd)
-                            # in the cone: dh >= cosf * |dv|, without the square root
-                            wide = (dh >= 0.0) | (dh * dh <= cos2 * r2)      # cosf < 0 (fov > 180)
-                            narrow = (dh >= 0.0) & (dh * dh >= cos2 * r2)    # cosf >= 0
-                            vis = ti.select(see_all | ti.select(cosf < 0.0, wide, narrow), 1.0, 0.0)
-                            vis = ti.select(j == me, 0.0, vis)                # not itself
-                            ms = ti.select((r2 < sep_r2) & (r2 > 1e-20), vis, 0.0)
-                            ma = ti.select(r2 < ali_r2, vis, 0.0)
-                            mc = ti.select(r2 < coh_r2, vis, 0.0)
-                            sep -= (ms / (r2 + 1e-30)) * dv
-                            ali += ma * vj
-                            coh += mc * dv
-                            nsep += ms
-                            nali += ma
-                            ncoh += mc
-        # containment first: its urgency q fades the other rules out (priority blending)
-        ac = vec3(0.0)
-        urgency = 0.0
-        probe = xi + vi * u[U_LOOK]
-        margin = u[U_WORLD + 8]
-        # urgency from the probe ahead, direction from where the agent is (a normal taken at
-        # the probe turns with the heading beyond convex corners and makes agents flip-flop)
-        if world == 1 and u[U_WORLD + 7] != 0.0:
-            p = box_push(probe, lo, hi, margin)
-            pl = p.norm()
-            if pl > 0.0:
-                q = ti.min(pl, 1.0)
-                urgency = q
-                pn = box_push(xi, lo, hi, margin + u[U_LOOK] * sp)
-                nrm = p / pl
-                if pn.norm() > 0.0:
-                    nrm = pn.normalized()
-                side = rng.unit3(i1[ID, i], 0, seed, 7)
-                ac += u[U_WORLD + 7] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
-        if u[U_AVOID + 2] != 0.0 and u[U_AVOID] != 0.0:
-            phi = sdf_value(sdf, si, probe)
-            if phi < margin:
-                nrm = sdf_direction(sdf, si, xi, ti.max(0.5 * si.cell, 0.25 * margin))
-                q = ti.min(1.0, (margin - phi) / margin)
-                urgency = ti.max(urgency, q)
-                side = rng.unit3(i1[ID, i], 0, seed, 7)
-                ac += u[U_AVOID] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
-        a = vec3(0.0)
-        # separation and cohesion are forces (Reynolds 1999 repulsion, 1987 flock centring),
-        # not velocity differences: they turn a flock without braking it
-        gain = agil * vmax
-        if nsep > 0.0:
-            a += u[U_W_SEP] * truncate((gain * u[U_SEP_R]) * sep, fmax)
-        if nali > 0.0:  # turn to the neighbours' mean heading, at the agent's own speed
-            a += u[U_W_ALI] * steer(toward(ali, sp), vi, agil, fmax)
-        if ncoh > 0.0:
-            a += u[U_W_COH] * truncate((gain / ti.max(u[U_COH_R], 1e-9) / ncoh) * coh, fmax)
-        # seek, flee, arrive
-        if u[U_SEEK + 3] != 0.0:
-            a += u[U_SEEK + 3] * steer(toward(_u3(u, U_SEEK) - xi, vmax), vi, agil, fmax)
-        if u[U_FLEE + 3] != 0.0:
-            e = xi - _u3(u, U_FLEE)
-            if e.dot(e) < u[U_FLEE + 4] * u[U_FLEE + 4]:
-                a += u[U_FLEE + 3] * steer(toward(e, vmax), vi, agil, fmax)
-        if u[U_ARRIVE + 3] != 0.0:
-            e = _u3(u, U_ARRIVE) - xi
-            dist = e.norm()
-            ramp = vmax * ti.min(1.0, dist / ti.max(u[U_ARRIVE + 4], 1e-9))
-            a += u[U_ARRIVE + 3] * steer(toward(e, ramp), vi, agil, fmax)
-        # cruise: keep flying at cruise_speed along the heading (speed control)
-        if u[U_CRUISE] != 0.0 and sp > 1e-6:
-            a += u[U_CRUISE] * truncate(agil * (u[U_CRUISE + 1] - sp) * hd, fmax)
-        # wander: toward a point on a sphere ahead (the point random-walks in after_step)
-        if u[U_WANDER] != 0.0:
-            w = f3[wrow, i]
-            if w.dot(w) < 0.5:  # not started yet: a random point of the sphere
-                w = rng.unit3(i1[ID, i], 0, seed, 2)
-            target = hd * u[U_WANDER + 1] + w * u[U_WANDER + 2]
-            a += u[U_WANDER] * steer(toward(target, vmax), vi, agil, fmax)
-        a = ac + (1.0 - urgency) * a
-        f3[ACC, i] += a
+        first, last = i, i + 1
+        if ti.static(by_cell):
+            if rmax > 0.0:
+                c = cell_coord(f3[POS, i], g)
+                ci = cell_index(c, g)
+                first, last = i, i      # nothing to do unless i begins its cell
+                if cs[ci] == i:
+                    last = cs[ci + 1]
+                    if reach(rmax, g) == 1:
+                        B, E = cell_rows(cs, g, c, rmax)
+                        base = first
+                        while base < last:
+                            S = _chunk_sums(base, last, B, E, f3, u)
+                            for l in range(LANES):
+                                a = base + l
+                                if a < last:
+                                    xa, va = f3[POS, a], f3[VEL, a]
+                                    sp, hd, see_all = _heading(va, u[U_COSFOV])
+                                    sep, ali, coh = vec3(S[0, l], S[1, l], S[2, l]), vec3(S[3, l], S[4, l], S[5, l]), \
+                                        vec3(S[6, l], S[7, l], S[8, l])
+                                    nsep, nali, ncoh = S[9, l], S[10, l], S[11, l]
+                                    if u[U_WORLD] == 2.0:   # wrap: the periodic images near the faces
+                                        s2, a2, c2, ns2, na2, nc2 = _image_sums(a, xa, hd, see_all, True, f3, cs,
+                                                                                g, u)
+                                        sep += s2
+                                        ali += a2
+                                        coh += c2
+                                        nsep += ns2
+                                        nali += na2
+                                        ncoh += nc2
+                                    _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u,
+                                                 sdf, wrow, seed)
+                            base += LANES
+                        last = first    # done
+        for a in range(first, last):
+            xa, va = f3[POS, a], f3[VEL, a]
+            sp, hd, see_all = _heading(va, u[U_COSFOV])
+            sep, ali, coh, nsep, nali, ncoh = _image_sums(a, xa, hd, see_all, False, f3, cs, g, u)
+            _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u, sdf, wrow, seed)
+
+
+@ti.func
+def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3, ali: vec3, coh: vec3,
+                 nsep: ti.f32, nali: ti.f32, ncoh: ti.f32, f3: ti.template(), i1: ti.template(),
+                 u: ti.template(), sdf: ti.template(), wrow: ti.i32, seed: ti.i32):
+    """Every rule's steering of agent i from its neighbour sums, added to its acc row."""
+    si = sdf_info(u, U_SDF)
+    vmax, fmax, agil = u[U_VMAX], u[U_FMAX], u[U_AGIL]
+    vmin = u[U_VMIN]
+    world = ti.cast(u[U_WORLD], ti.i32)
+    lo = _u3(u, U_WORLD + 1)
+    hi = _u3(u, U_WORLD + 4)
+    # containment first: its urgency q fades the other rules out (priority blending)
+    ac = vec3(0.0)
+    urgency = 0.0
+    probe = xi + vi * u[U_LOOK]
+    margin = u[U_WORLD + 8]
+    # urgency from the probe ahead, direction from where the agent is (a normal taken at
+    # the probe turns with the heading beyond convex corners and makes agents flip-flop)
+    if world == 1 and u[U_WORLD + 7] != 0.0:
+        p = box_push(probe, lo, hi, margin)
+        pl = p.norm()
+        if pl > 0.0:
+            q = ti.min(pl, 1.0)
+            urgency = q
+            pn = box_push(xi, lo, hi, margin + u[U_LOOK] * sp)
+            nrm = p / pl
+            if pn.norm() > 0.0:
+                nrm = pn.normalized()
+            side = rng.unit3(i1[ID, i], 0, seed, 7)
+            ac += u[U_WORLD + 7] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+    if u[U_AVOID + 2] != 0.0 and u[U_AVOID] != 0.0:
+        phi = sdf_value(sdf, si, probe)
+        if phi < margin:
+            nrm = sdf_direction(sdf, si, xi, ti.max(0.5 * si.cell, 0.25 * margin))
+            q = ti.min(1.0, (margin - phi) / margin)
+            urgency = ti.max(urgency, q)
+            side = rng.unit3(i1[ID, i], 0, seed, 7)
+            ac += u[U_AVOID] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+    a = vec3(0.0)
+    # separation and cohesion are forces (Reynolds 1999 repulsion, 1987 flock centring),
+    # not velocity differences: they turn a flock without braking it
+    gain = agil * vmax
+    if nsep > 0.0:
+        a += u[U_W_SEP] * truncate((gain * u[U_SEP_R]) * sep, fmax)
+    if nali > 0.0:  # turn to the neighbours' mean heading, at the agent's own speed
+        a += u[U_W_ALI] * steer(toward(ali, sp), vi, agil, fmax)
+    if ncoh > 0.0:
+        a += u[U_W_COH] * truncate((gain / ti.max(u[U_COH_R], 1e-9) / ncoh) * coh, fmax)
+    # seek, flee, arrive
+    if u[U_SEEK + 3] != 0.0:
+        a += u[U_SEEK + 3] * steer(toward(_u3(u, U_SEEK) - xi, vmax), vi, agil, fmax)
+    if u[U_FLEE + 3] != 0.0:
+        e = xi - _u3(u, U_FLEE)
+        if e.dot(e) < u[U_FLEE + 4] * u[U_FLEE + 4]:
+            a += u[U_FLEE + 3] * steer(toward(e, vmax), vi, agil, fmax)
+    if u[U_ARRIVE + 3] != 0.0:
+        e = _u3(u, U_ARRIVE) - xi
+        dist = e.norm()
+        ramp = vmax * ti.min(1.0, dist / ti.max(u[U_ARRIVE + 4], 1e-9))
+        a += u[U_ARRIVE + 3] * steer(toward(e, ramp), vi, agil, fmax)
+    # cruise: keep flying at cruise_speed along the heading (speed control)
+    if u[U_CRUISE] != 0.0 and sp > 1e-6:
+        a += u[U_CRUISE] * truncate(agil * (u[U_CRUISE + 1] - sp) * hd, fmax)
+    # wander: toward a point on a sphere ahead (the point random-walks in after_step)
+    if u[U_WANDER] != 0.0:
+        w = f3[wrow, i]
+        if w.dot(w) < 0.5:  # not started yet: a random point of the sphere
+            w = rng.unit3(i1[ID, i], 0, seed, 2)
+        target = hd * u[U_WANDER + 1] + w * u[U_WANDER + 2]
+        a += u[U_WANDER] * steer(toward(target, vmax), vi, agil, fmax)
+    a = ac + (1.0 - urgency) * a
+    f3[ACC, i] += a
 
 
 @cached
@@ -567,7 +696,7 @@ class Flock(Behavior):
             self._fit_space(sp)
             cs, grid = sp.cell_start(s), sp.grid
         _steer_pass(s.f3, s.i1, s.n, cs, grid, u, self._sdf_array(), s.attrs["wander"].row,
-                    rng.seed_of(self.seed), backend.serial(s.n, heavy=True))
+                    rng.seed_of(self.seed), backend.serial(s.n, heavy=True), grouped_by_cell())
 
     def after_step(self, dt: float) -> None:
         s = self.swarm
@@ -585,8 +714,8 @@ _DUMMY_GRID: dict = {}
 
 def _dummy_grid():
     if not _DUMMY_GRID:
-        g = ti.ndarray(ti.f32, 9)
-        g.from_numpy(np.array([0, 0, 0, 1e30, 1e-30, 1, 1, 1, 1], np.float32))
+        g = ti.ndarray(ti.f32, GRID_LEN)    # one cell of 1e30, x not subdivided
+        g.from_numpy(np.array([0, 0, 0, 1e30, 1e-30, 1, 1, 1, 1, 1], np.float32))
         cs = ti.ndarray(ti.i32, 3)
         cs.from_numpy(np.zeros(3, np.int32))
         _DUMMY_GRID["v"] = (cs, g)

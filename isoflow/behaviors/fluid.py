@@ -40,7 +40,8 @@ from .. import backend
 from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
 from ..errors import ParamError
 from ..params import Param
-from ..space import GridND, cell_coord, cell_index, cell_span, load_grid, reach, row_range, row_span, span_range
+from ..space import (LANES, GridND, cell_coord, cell_index, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
+                     reach, row_range, row_span, vecL)
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
@@ -76,13 +77,8 @@ vec9 = ti.types.vector(9, ti.f32)
 AUX = ti.types.ndarray(dtype=vec9, ndim=1)
 #: neighbours recorded per agent by the density pass for the force pass
 MAX_LISTED = 64
-#: density and force passes grouped by cell (see _density_pass): None = on the CPU only; tests set it
-BY_CELL = None
-#: agents per chunk of the grouped passes: the lanes of one 128-bit vector register
-LANES = 4
-#: masked candidates one chunk records for the force pass (beyond them it scans the cells)
-MAX_MASKED = 96
-vecL = ti.types.vector(LANES, ti.f32)
+#: candidates one chunk of the cell-grouped passes records for the force pass (beyond them it scans the cells)
+MAX_CHUNK_LISTED = 96
 ZR, ZG, ZV = 0, 1, 2
 
 
@@ -235,30 +231,6 @@ def _store_density(i: ti.i32, rho: ti.f32, f3: ti.template(), f1: ti.template(),
 
 
 @ti.func
-def _cell_rows(cs: ti.template(), g: ti.template(), c: ivec3, h: ti.f32):
-    """The nine row ranges every agent of cell ``c`` searches (dz outer, dy inner, as
-    :func:`_density_and_list`), when ``reach(h, g) == 1``."""
-    x0, x1 = cell_span(g, c, h)
-    B = ti.Vector([0] * 9, ti.i32)
-    E = ti.Vector([0] * 9, ti.i32)
-    for r in ti.static(range(9)):
-        B[r], E[r] = span_range(cs, g, c, x0, x1, r % 3 - 1, r // 3 - 1)
-    return B, E
-
-
-@ti.func
-def _chunk_lanes(base: ti.i32, last: ti.i32, f3: ti.template(), row: ti.template(), far: ti.f32):
-    """Row ``row`` (a vec3) of the agents ``base .. base+LANES-1`` (those before ``last``), one
-    vector per component; missing lanes get ``far``."""
-    X, Y, Z = vecL(far), vecL(far), vecL(far)
-    for l in ti.static(range(LANES)):
-        if base + l < last:
-            p = f3[row, base + l]
-            X[l], Y[l], Z[l] = p[0], p[1], p[2]
-    return X, Y, Z
-
-
-@ti.func
 def _chunk_density(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
                    f1: ti.template(), k: ti.template(), lists: ti.template(), counts: ti.template()) -> vecL:
     """eq. 6 for up to LANES agents of one cell at once, one lane each: every candidate of the
@@ -267,7 +239,7 @@ def _chunk_density(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(
     ``lists`` (past the row's capacity the stores land in its last column and the count runs
     on; then the force pass scans the cells). No per-lane mask: there a candidate beyond ``h``
     of a lane adds exactly zero to that lane's sums. poly6's constant is applied once at the end."""
-    X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
+    X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
     acc = vecL(0.0)
     cnt = 0
     cap = lists.shape[1] - 1
@@ -294,8 +266,8 @@ def _chunk_pair_sums(base: ti.i32, last: ti.i32, nm: ti.i32, f3: ti.template(), 
     lap W (v_j - v_i); one column per lane. A candidate beyond ``h`` of a lane has ``h - r``
     clamped to 0, so both kernels' terms are exactly zero there; r = 0 (the lane itself) is
     skipped as in :func:`_listed_pair_sums`."""
-    X, Y, Z = _chunk_lanes(base, last, f3, POS, 1.0e10)
-    VX, VY, VZ = _chunk_lanes(base, last, f3, VEL, 0.0)
+    X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
+    VX, VY, VZ = chunk_lanes(base, last, f3, VEL, 0.0)
     smx, smy, smz = vecL(0.0), vecL(0.0), vecL(0.0)
     spx, spy, spz = vecL(0.0), vecL(0.0), vecL(0.0)
     avx, avy, avz = vecL(0.0), vecL(0.0), vecL(0.0)
@@ -336,7 +308,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10).
 
     ``by_cell`` (the CPU): the first agent of each cell does all the cell's agents, which share
-    one set of row ranges (:func:`isoflow.space.cell_span`) when the cells are at least ``h``,
+    one set of row ranges (:func:`isoflow.space.cell_rows`) when the cells are at least ``h``,
     in chunks of LANES agents that test each candidate together (:func:`_chunk_density`).
     ``nbr`` then holds one row of masked candidates per chunk. Elsewhere (GPUs, where one
     thread per agent keeps the warps even, or cells finer than ``h``) each agent looks its
@@ -359,7 +331,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
             if cs[ci] == i:
                 last = cs[ci + 1]
                 if reach(k.h, g) == 1:
-                    B, E = _cell_rows(cs, g, c, k.h)
+                    B, E = cell_rows(cs, g, c, k.h)
                     base = first
                     while base < last:
                         acc = _chunk_density(base, last, B, E, f3, f1, k, nbr, nn)
@@ -723,8 +695,8 @@ class Fluid(Behavior):
         cs = sp.cell_start(s)
         serial = backend.serial(s.n, heavy=True)
         shepard = bool(self.normalize_density)
-        by_cell = backend.on_cpu() if BY_CELL is None else bool(BY_CELL)
-        cols = MAX_MASKED + 1 if by_cell else MAX_LISTED   # +1: the column that takes the overflow
+        by_cell = grouped_by_cell()
+        cols = MAX_CHUNK_LISTED + 1 if by_cell else MAX_LISTED   # +1: the column that takes the overflow
         if self._nbr is None or self._nbr.shape[0] < s.capacity or self._nbr.shape[1] != cols:
             self._nbr = ti.ndarray(ti.i32, (s.capacity, cols))
             self._nn = ti.ndarray(ti.i32, s.capacity)
