@@ -164,6 +164,19 @@ def grouped_by_cell() -> bool:
 
 
 @ti.func
+def cell_group(cell_start: ti.template(), g: ti.template(), i: ti.i32, x: vec3):
+    """The cell of agent ``i`` (at ``x``) and, if ``i`` is the first agent of it, the end of
+    the cell's agents; otherwise ``i`` (nothing to do). A pass grouped by cell lets the first
+    agent of each cell do them all."""
+    c = cell_coord(x, g)
+    ci = cell_index(c, g)
+    last = i
+    if cell_start[ci] == i:
+        last = cell_start[ci + 1]
+    return c, last
+
+
+@ti.func
 def cell_rows(cell_start: ti.template(), g: ti.template(), c: ivec3, radius: ti.f32):
     """The nine row ranges that every agent of cell ``c`` searches within ``radius`` (dz outer,
     dy inner, as the ``row_range`` pattern visits them), when ``reach(radius, g) == 1``: the

@@ -71,7 +71,7 @@ import taichi as ti
 from .. import backend
 from ..errors import ParamError
 from ..params import Param
-from ..space import (GRID_LEN, LANES, GridND, cell_coord, cell_index, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
+from ..space import (GRID_LEN, LANES, GridND, cell_coord, cell_group, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
                      reach, row_range, vecL)
 from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
 from ..uniforms import Uniforms
@@ -337,37 +337,33 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
         first, last = i, i + 1
         if ti.static(by_cell):
             if rmax > 0.0:
-                c = cell_coord(f3[POS, i], g)
-                ci = cell_index(c, g)
-                first, last = i, i      # nothing to do unless i begins its cell
-                if cs[ci] == i:
-                    last = cs[ci + 1]
-                    if reach(rmax, g) == 1:
-                        B, E = cell_rows(cs, g, c, rmax)
-                        base = first
-                        while base < last:
-                            S = _chunk_sums(base, last, B, E, f3, u)
-                            for l in range(LANES):
-                                a = base + l
-                                if a < last:
-                                    xa, va = f3[POS, a], f3[VEL, a]
-                                    sp, hd, see_all = _heading(va, u[U_COSFOV])
-                                    sep, ali, coh = vec3(S[0, l], S[1, l], S[2, l]), vec3(S[3, l], S[4, l], S[5, l]), \
-                                        vec3(S[6, l], S[7, l], S[8, l])
-                                    nsep, nali, ncoh = S[9, l], S[10, l], S[11, l]
-                                    if u[U_WORLD] == 2.0:   # wrap: the periodic images near the faces
-                                        s2, a2, c2, ns2, na2, nc2 = _image_sums(a, xa, hd, see_all, True, f3, cs,
-                                                                                g, u)
-                                        sep += s2
-                                        ali += a2
-                                        coh += c2
-                                        nsep += ns2
-                                        nali += na2
-                                        ncoh += nc2
-                                    _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u,
-                                                 sdf, wrow, seed)
-                            base += LANES
-                        last = first    # done
+                c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
+                if last > i and reach(rmax, g) == 1:
+                    B, E = cell_rows(cs, g, c, rmax)
+                    base = i
+                    while base < last:
+                        S = _chunk_sums(base, last, B, E, f3, u)
+                        for l in range(LANES):
+                            a = base + l
+                            if a < last:
+                                xa, va = f3[POS, a], f3[VEL, a]
+                                sp, hd, see_all = _heading(va, u[U_COSFOV])
+                                sep, ali, coh = vec3(S[0, l], S[1, l], S[2, l]), vec3(S[3, l], S[4, l], S[5, l]), \
+                                    vec3(S[6, l], S[7, l], S[8, l])
+                                nsep, nali, ncoh = S[9, l], S[10, l], S[11, l]
+                                if u[U_WORLD] == 2.0:   # wrap: the periodic images near the faces
+                                    s2, a2, c2, ns2, na2, nc2 = _image_sums(a, xa, hd, see_all, True, f3, cs,
+                                                                            g, u)
+                                    sep += s2
+                                    ali += a2
+                                    coh += c2
+                                    nsep += ns2
+                                    nali += na2
+                                    ncoh += nc2
+                                _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u,
+                                             sdf, wrow, seed)
+                        base += LANES
+                    last = i    # done
         for a in range(first, last):
             xa, va = f3[POS, a], f3[VEL, a]
             sp, hd, see_all = _heading(va, u[U_COSFOV])

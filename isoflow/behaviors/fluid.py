@@ -40,7 +40,7 @@ from .. import backend
 from ..kernels import coefficient_values, coeffs_from, poly6, spiky_grad, viscosity_lap
 from ..errors import ParamError
 from ..params import Param
-from ..space import (LANES, GridND, cell_coord, cell_index, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
+from ..space import (LANES, GridND, cell_coord, cell_group, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
                      reach, row_range, row_span, vecL)
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
@@ -325,24 +325,20 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
         g, k, fp, si, wp = _pass_constants(grid, u)
         first, last = i, i + 1
         if ti.static(by_cell):
-            c = cell_coord(f3[POS, i], g)
-            ci = cell_index(c, g)
-            first, last = i, i      # nothing to do unless i begins its cell
-            if cs[ci] == i:
-                last = cs[ci + 1]
-                if reach(k.h, g) == 1:
-                    B, E = cell_rows(cs, g, c, k.h)
-                    base = first
-                    while base < last:
-                        acc = _chunk_density(base, last, B, E, f3, f1, k, nbr, nn)
-                        for l in range(LANES):
-                            a = base + l
-                            if a < last:
-                                rho = _boundary_density(acc[l], f3[POS, a], fp, False, g, k, use_bp, b3, b1, bcs,
-                                                        use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
-                                _store_density(a, rho, f3, f1, fp, eos, aux)
-                        base += LANES
-                    last = first    # done
+            c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
+            if last > i and reach(k.h, g) == 1:
+                B, E = cell_rows(cs, g, c, k.h)
+                base = i
+                while base < last:
+                    acc = _chunk_density(base, last, B, E, f3, f1, k, nbr, nn)
+                    for l in range(LANES):
+                        a = base + l
+                        if a < last:
+                            rho = _boundary_density(acc[l], f3[POS, a], fp, False, g, k, use_bp, b3, b1, bcs,
+                                                    use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+                            _store_density(a, rho, f3, f1, fp, eos, aux)
+                    base += LANES
+                last = i    # done
         for a in range(first, last):
             rho = _total(a, f3[POS, a], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
                          use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
@@ -500,34 +496,30 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
         g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
         first, last = i, i + 1
         if ti.static(by_cell):
-            c = cell_coord(f3[POS, i], g)
-            ci = cell_index(c, g)
-            first, last = i, i      # nothing to do unless i begins its cell
-            if cs[ci] == i:
-                last = cs[ci + 1]
-                if reach(k.h, g) == 1:
-                    base = first
-                    while base < last:
-                        nm = nn[base]
-                        S = ti.Matrix.zero(ti.f32, 9, LANES)
-                        if nm < nbr.shape[1]:
-                            S = _chunk_pair_sums(base, last, nm, f3, aux, k, nbr)
-                        for l in range(LANES):
-                            a = base + l
-                            if a < last:
-                                xa, va = f3[POS, a], f3[VEL, a]
-                                rhoa = f1[DENSITY, a]
-                                pta = f1[PRESSURE, a] / (rhoa * rhoa)
-                                ap, av = vec3(0.0), vec3(0.0)
-                                if nm < nbr.shape[1]:
-                                    ap = pta * vec3(S[0, l], S[1, l], S[2, l]) + vec3(S[3, l], S[4, l], S[5, l])
-                                    av = vec3(S[6, l], S[7, l], S[8, l])
-                                else:   # more candidates than the row holds (a compressed spot)
-                                    ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
-                                _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1,
-                                              bcs, use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
-                        base += LANES
-                    last = first    # done
+            _c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
+            if last > i and reach(k.h, g) == 1:
+                base = i
+                while base < last:
+                    nm = nn[base]
+                    S = ti.Matrix.zero(ti.f32, 9, LANES)
+                    if nm < nbr.shape[1]:
+                        S = _chunk_pair_sums(base, last, nm, f3, aux, k, nbr)
+                    for l in range(LANES):
+                        a = base + l
+                        if a < last:
+                            xa, va = f3[POS, a], f3[VEL, a]
+                            rhoa = f1[DENSITY, a]
+                            pta = f1[PRESSURE, a] / (rhoa * rhoa)
+                            ap, av = vec3(0.0), vec3(0.0)
+                            if nm < nbr.shape[1]:
+                                ap = pta * vec3(S[0, l], S[1, l], S[2, l]) + vec3(S[3, l], S[4, l], S[5, l])
+                                av = vec3(S[6, l], S[7, l], S[8, l])
+                            else:   # more candidates than the row holds (a compressed spot)
+                                ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
+                            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1,
+                                          bcs, use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+                    base += LANES
+                last = i    # done
         for a in range(first, last):
             xa, va = f3[POS, a], f3[VEL, a]
             rhoa = f1[DENSITY, a]
