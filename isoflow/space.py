@@ -29,6 +29,12 @@ Neighbour iteration is a pattern of three ``ti.func`` (:func:`cell_coord`,
         for j in range(b, e):
             ...   # test |x_i - x_j| < radius, accumulate
 
+On the CPU the heavy passes (the fluid's density and forces, the flock's
+steering) go a cell at a time instead (:data:`BY_CELL`): the first agent of a
+cell (:func:`cell_group`) takes all its agents, which share one set of nine
+rows (:func:`cell_rows`), in chunks of :data:`LANES` agents that test each
+candidate together in one vector (:func:`chunk_lanes`).
+
 Several swarms can share a space (fluid with boundary particles, a flock with
 a fluid): they are binned on the same grid, each with its own cell ranges.
 """

@@ -310,7 +310,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     ``by_cell`` (the CPU): the first agent of each cell does all the cell's agents, which share
     one set of row ranges (:func:`isoflow.space.cell_rows`) when the cells are at least ``h``,
     in chunks of LANES agents that test each candidate together (:func:`_chunk_density`).
-    ``nbr`` then holds one row of masked candidates per chunk. Elsewhere (GPUs, where one
+    ``nbr`` then holds one row of recorded candidates per chunk. Elsewhere (GPUs, where one
     thread per agent keeps the warps even, or cells finer than ``h``) each agent looks its
     rows up itself and ``nbr`` holds its neighbours. The same sums either way, in the same
     order, up to float rounding.
