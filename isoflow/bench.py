@@ -41,10 +41,12 @@ def _table(rows: list[dict], cols: list[str]) -> str:
     return "\n".join(out)
 
 
-def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 50000.0):
+def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 50000.0, solver: str = "wcsph",
+              **solver_params):
     """SPlisHSPlasH's DamBreakModel in isoflow: a Stage ready to step, and its fluid swarm."""
     from . import Stage, behaviors as b
     from .behaviors.fluid import block_mass
+    from .behaviors.solvers import solver as make_solver
     s = 2.0 * radius                 # particle spacing (diameter)
     h = 4.0 * radius                 # SPlisHSPlasH's support radius
     n_side = int(round(0.975 / s)) if radius < 0.02 else 19
@@ -53,7 +55,8 @@ def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 
     st.space("space", bounds=(lo, hi))
     f = st.swarm("fluid", n_side ** 3 + 16)
     f.add_block(origin=(-1.95, 0.05, -0.5), size=n_side * s, spacing=s, mass=block_mass(1000.0, s, h))
-    f.behave(b.Fluid(smoothing=h, stiffness=stiffness, viscosity=10.0), b.Gravity())
+    params = {"smoothing": h, "stiffness": stiffness, "viscosity": 10.0, **solver_params}
+    f.behave(make_solver(solver, **params), b.Gravity())
     if boundary != "none":
         from .behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
         tank = Box(size=(4.0, 3.0, 1.5), center=(0.0, 1.5, 0.0))

@@ -2,7 +2,9 @@
 
 * ``poly6``   eq. 13, for density (eq. 6) and other non-force quantities;
 * ``spiky``   eq. 14 (Desbrun 1996), its gradient for the pressure force (eq. 8);
-* ``viscosity`` eq. 15, its Laplacian 45/(pi h^6) (h - r) for the viscosity force (eq. 11).
+* ``viscosity`` eq. 15, its Laplacian 45/(pi h^6) (h - r) for the viscosity force (eq. 11);
+* ``cubic``   the cubic B-spline (Monaghan 1992) of the implicit solvers (DFSPH, PBF), for
+  density and its gradient alike.
 
 All kernels have compact support ``h`` (the smoothing length) and are
 normalised in 3D. The constant factors depend on ``h`` only and are computed
@@ -137,6 +139,93 @@ def viscosity_lap(r_len: ti.f32, k: ti.template()) -> ti.f32:
     if r_len < k.h:
         lap = k.visc_lap * (k.h - r_len)
     return lap
+
+
+# -- cubic spline (Monaghan 1992), the implicit solvers' kernel ---------------
+#: constants of the cubic spline: 1/h, sigma 8/(pi h^3), sigma 48/(pi h^4) (sigma: lattice scale)
+Cubic = ti.types.struct(inv_h=ti.f32, w=ti.f32, g=ti.f32)
+
+
+def cubic_values(h: float, scale: float = 1.0) -> list[float]:
+    """Host constants of :func:`cubic` / :func:`cubic_grad` for support ``h``, times ``scale``."""
+    h = float(h)
+    return [1.0 / h, scale * 8.0 / (math.pi * h ** 3), scale * 48.0 / (math.pi * h ** 4)]
+
+
+@ti.func
+def cubic_from(u: ti.template(), at: ti.template()) -> Cubic:
+    return Cubic(inv_h=u[at], w=u[at + 1], g=u[at + 2])
+
+
+@ti.func
+def cubic(r2: ti.f32, c: ti.template()) -> ti.f32:
+    """The cubic B-spline with support h (Monaghan 1992, in the form of Bender & Koschier's
+    DFSPH): 8/(pi h^3) (6 q^3 - 6 q^2 + 1) for q = r/h <= 1/2, 16/(pi h^3) (1 - q)^3 up to 1.
+    Its gradient only vanishes at r = 0 and peaks at q = 1/3, so in a solver driving densities
+    to rho0 agents do not pair up (poly6's gradient peaks at q = 0.45 and pairs them)."""
+    q = ti.sqrt(r2) * c.inv_h
+    w = 0.0
+    if q <= 0.5:
+        w = c.w * (6.0 * q * q * (q - 1.0) + 1.0)
+    elif q < 1.0:
+        t = 1.0 - q
+        w = c.w * 2.0 * t * t * t
+    return w
+
+
+@ti.func
+def cubic_grad(d: vec3, r2: ti.f32, c: ti.template()) -> vec3:
+    """grad W_cubic at offset ``d`` (|d|^2 = ``r2``): 48/(pi h^4) q (3q - 2) d/r, resp.
+    -48/(pi h^4) (1 - q)^2 d/r; zero at r = 0."""
+    r = ti.sqrt(r2)
+    q = r * c.inv_h
+    g = vec3(0.0)
+    if 1.0e-9 < q < 1.0:
+        f = 0.0
+        if q <= 0.5:
+            f = q * (3.0 * q - 2.0)
+        else:
+            t = 1.0 - q
+            f = -t * t
+        g = (c.g * f / r) * d
+    return g
+
+
+def cubic_np(r: np.ndarray, h: float) -> np.ndarray:
+    """:func:`cubic` in numpy (scale 1)."""
+    q = np.asarray(r, float) / h
+    k = 8.0 / (math.pi * h ** 3)
+    return np.where(q <= 0.5, k * (6.0 * q ** 3 - 6.0 * q ** 2 + 1.0), np.where(q < 1.0, 2.0 * k * (1.0 - q) ** 3, 0.0))
+
+
+def cubic_dw_np(r: np.ndarray, h: float) -> np.ndarray:
+    """dW_cubic / dr in numpy (scale 1)."""
+    q = np.asarray(r, float) / h
+    k = 48.0 / (math.pi * h ** 4)
+    return np.where(q <= 0.5, k * q * (3.0 * q - 2.0), np.where(q < 1.0, -k * (1.0 - q) ** 2, 0.0))
+
+
+def cubic_lattice_scale(spacing: float, h: float) -> float:
+    """sum W_poly6 / sum W_cubic over a cubic lattice of ``spacing``: with the cubic spline times
+    this, a lattice of :func:`isoflow.behaviors.fluid.block_mass` agents has exactly the rest
+    density the poly6 kernel gives it (every sketch's masses are calibrated for poly6)."""
+    m = int(math.ceil(h / spacing))
+    ax = spacing * np.arange(-m, m + 1)
+    g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(g, axis=1)
+    p6 = np.where(r < h, 315.0 / (64.0 * math.pi * h ** 9) * (h * h - r * r) ** 3, 0.0).sum()
+    return float(p6 / cubic_np(r, h).sum())
+
+
+def cubic_gradient_consistency(spacing: float, h: float) -> float:
+    """C = -(1/3) sum_j V r_j . grad W over a cubic lattice for the lattice-scaled cubic spline
+    (V = 1 / sum_j W): a linear pressure field's SPH gradient is C times the true one, so the
+    pressure that balances a force is 1/C times the physical one (0.77 at h = 2 spacings)."""
+    m = int(math.ceil(h / spacing))
+    ax = spacing * np.arange(-m, m + 1)
+    g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(g, axis=1)
+    return float(-(r * cubic_dw_np(r, h)).sum() / (3.0 * cubic_np(r, h).sum()))
 
 
 # -- batch evaluation (tests, plots) -----------------------------------------

@@ -4,11 +4,16 @@ One frame (:meth:`Stage.step`) advances ``frame_dt * sim.speed`` of simulated
 time in substeps. Each substep, for all swarms together:
 
 1. ``before_step`` hooks (emitters add agents),
-2. integrator pre-pass (leap-frog: half kick and drift),
+2. integrator pre-pass (leap-frog: half kick and drift), or the swarm's solver's ``predict``,
 3. every space bins its swarms (counting sort by cell, dead agents dropped),
-4. the behaviors of each swarm, in stack order, accumulate accelerations,
-5. integrator post-pass (kick; stats for the next step's size and blow-up checks),
-6. ``after_step`` hooks (constraints).
+4. solvers' ``begin`` (DFSPH: densities and the divergence-free solve),
+5. the behaviors of each swarm, in stack order, accumulate accelerations,
+6. integrator post-pass (kick; stats for the next step's size and blow-up checks), or the
+   solver's ``finish`` (DFSPH: the constant-density solve and the drift),
+7. ``after_step`` hooks (constraints).
+
+A swarm whose fluid solver owns its step (:mod:`isoflow.behaviors.solver`: DFSPH, PBF)
+is advanced by the solver; every other swarm by ``sim.integrator``.
 
 Forces of a swarm may read other swarms' state: all positions belong to the
 same time when the behaviors run.
@@ -160,12 +165,24 @@ class Stage:
             f"swarm {s.name!r}: {what}. Lower stiffness or speeds, raise viscosity, or use "
             f"sim.timestep='adaptive' with a smaller sim.cfl; parameters: {'; '.join(tuned) or 'none'}")
 
+    @staticmethod
+    def solver_of(s: Swarm):
+        """The enabled behavior of ``s`` that owns its substep (an implicit fluid solver), or None."""
+        for b in s.behaviors.active():
+            if getattr(b, "owns_step", False):
+                return b
+        return None
+
     def prime(self) -> None:
         """Bin and evaluate forces at the current state (needed by leap-frog's first kick)."""
         self._bin()
+        dt = self.sim.dt if self.last_dt == 0 else self.last_dt
         for s in self._dynamic():
             it.zero_acc(s.f3, s.n, backend.serial(s.n))
-        self._forces(self.sim.dt if self.last_dt == 0 else self.last_dt)
+            sv = self.solver_of(s)
+            if sv is not None:
+                sv.begin(dt)
+        self._forces(dt)
         for s in self._dynamic():
             self._take_stats(s, it.measure(s.f3, s.n, *self._gravity(s), self._stats[s.name],
                                            backend.serial(s.n)))
@@ -199,15 +216,27 @@ class Stage:
                 b.before_step(dt)
         dyn = self._dynamic()
         grav = {s.name: self._gravity(s) for s in dyn}
-        if leap:
-            for s in dyn:
+        solvers = {s.name: self.solver_of(s) for s in dyn}
+        for s in dyn:
+            sv = solvers[s.name]
+            if sv is not None:
+                sv.predict(dt, grav[s.name])
+            elif leap:
                 it.leapfrog_pre(s.f3, s.n, dt, *grav[s.name], backend.serial(s.n))
         self._bin()
+        for s in dyn:
+            if solvers[s.name] is not None:
+                solvers[s.name].begin(dt)
         self._forces(dt)
         post = it.leapfrog_post if leap else it.symplectic_euler_post
         stats = {}
         for s in dyn:
-            stats[s.name] = post(s.f3, s.f1, s.n, dt, *grav[s.name], self._stats[s.name], backend.serial(s.n))
+            sv = solvers[s.name]
+            if sv is not None:
+                stats[s.name] = sv.finish(dt, grav[s.name])
+            else:
+                stats[s.name] = post(s.f3, s.f1, s.n, dt, *grav[s.name], self._stats[s.name],
+                                     backend.serial(s.n))
         for s in dyn:
             for b in s.behaviors.active():
                 b.after_step(dt)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
+from isoflow.behaviors.solvers import solver, solver_param
 from isoflow.behaviors.boundary import Box, Mesh, WallWeights
 from isoflow.behaviors.fluid import block_mass
 
@@ -34,6 +35,8 @@ CAVITY_RADIUS = 0.9 * SCALE
 
 class Bowl(Sketch):
     """A tap pours water into the mesh bowl (assets/bowl.obj) standing in a box, with wall weights."""
+
+    solver = solver_param('wcsph')
 
     count = Param(5000, min=1, max=1_000_000, rebuild=True, doc="agents the tap pours (then it stops)")
     spacing = Param(0.025, min=0.005, max=0.2, rebuild=True, doc="particle spacing s (m); h = 2 s")
@@ -57,7 +60,7 @@ class Bowl(Sketch):
                                  speed=self.flow_speed, spacing=s, mass=block_mass(1000.0, s, h), recycle=False)
         self.fluid.behave(
             self.tap,
-            b.Fluid(smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
+            solver(str(self.solver), smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
             b.Gravity(g=(0.0, -float(self.gravity), 0.0)),
             WallWeights(self.boundaries()),
         )

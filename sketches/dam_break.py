@@ -33,11 +33,13 @@ import numpy as np
 from isoflow import Param, Sketch, behaviors as b
 from isoflow.behaviors.boundary import METHODS, Boundaries, Jar, VirtualParticles
 from isoflow.behaviors.fluid import block_mass
+from isoflow.behaviors.solvers import solver, solver_param
 
 
 class DamBreak(Sketch):
     """Dam break: a water column of width a and height 2a collapses along a tank 5a long."""
 
+    solver = solver_param("wcsph")
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
                      doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
     resolution = Param(16, min=4, max=128, rebuild=True, doc="agents across the column's width a")
@@ -74,7 +76,8 @@ class DamBreak(Sketch):
         self.fluid = self.swarm("fluid", capacity=lattice_count(size, s), color=(0.35, 0.65, 1.0), size=0.6 * s)
         self.fluid.add_block(origin=(0.5 * s, 0.5 * s, z0), size=size, spacing=s, mass=block_mass(1000.0, s, h))
         self.fluid.behave(
-            b.Fluid(smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
+            solver(str(self.solver), smoothing=h, rest_density=1000.0, stiffness=self.stiffness,
+                   viscosity=self.viscosity),
             b.Gravity(g=(0.0, -float(self.gravity), 0.0)),
             self.walls(),
             # a splash over the rim (virtual particles end at tank_height) falls outside: it dies 1 a below the floor

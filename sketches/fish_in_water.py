@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
+from isoflow.behaviors.solvers import solver, solver_param
 from isoflow.behaviors.boundary import Box, WallWeights
 from isoflow.behaviors.fluid import block_mass
 
@@ -22,6 +23,8 @@ TANK = (1.2, 0.5, 0.24)   # tank size; its floor is at y = 0, centred on x = z =
 
 class FishInWater(Sketch):
     """A school of fish in a sloshing tank: carried by the SPH water, pushing it back as they swim."""
+
+    solver = solver_param('wcsph')
 
     spacing = Param(0.03, min=0.01, max=0.1, doc="water particle spacing (about 3,200 particles at 0.03)")
     depth = Param(0.32, min=0.1, max=0.45, doc="water depth at rest")
@@ -48,7 +51,7 @@ class FishInWater(Sketch):
         self.water = self.swarm("water", int(np.prod(np.floor(np.divide(block, s) + 1e-6))), size=0.5 * s)
         self.water.add_block(origin=(-0.5 * lx, 0.0, -0.5 * lz), size=block, spacing=s, mass=block_mass(1000.0, s, h))
         self.gravity = b.Gravity()
-        self.water.behave(b.Fluid(smoothing=h, stiffness=self.stiffness, viscosity=self.viscosity),
+        self.water.behave(solver(str(self.solver), smoothing=h, stiffness=self.stiffness, viscosity=self.viscosity),
                           self.gravity, WallWeights(self.tank, spacing=s))
 
         rng = np.random.default_rng(self.seed)

@@ -41,6 +41,7 @@ field) falls outside and dies 1 m below the floor.
 import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
+from isoflow.behaviors.solvers import solver, solver_param
 from isoflow.behaviors.boundary import METHODS, Boundaries, Jar
 from isoflow.behaviors.fluid import block_mass
 
@@ -62,6 +63,8 @@ def seed_axes(v):
 
 class JarScene(Sketch):
     """The seed's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1)."""
+
+    solver = solver_param('wcsph')
 
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
                      doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
@@ -91,7 +94,7 @@ class JarScene(Sketch):
             self.fluid.add_block(origin=(x, max(y, 0.5 * s), z), size=CUBE_LENGTH, spacing=s,
                                  velocity=seed_axes(vel), mass=m)
         self.fluid.behave(
-            b.Fluid(smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
+            solver(str(self.solver), smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
             b.Gravity(g=(0.0, -float(self.gravity), 0.0)),
             METHODS[str(self.boundary)](self.jar),
             # agents that splashed over the rim and fell past the outside of the jar (virtual

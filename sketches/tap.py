@@ -6,12 +6,15 @@ weight functions. ``scale`` shrinks the seed's 6 x 3 jar; ``spacing`` sets the
 particle size; ``flow`` and ``nozzle`` the count (5,000 after 10 s by default).
 """
 from isoflow import Param, Sketch, behaviors as b
+from isoflow.behaviors.solvers import solver, solver_param
 from isoflow.behaviors.boundary import Jar, WallWeights
 from isoflow.behaviors.fluid import block_mass
 
 
 class Tap(Sketch):
     """A water tap fills the seed's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH."""
+
+    solver = solver_param('wcsph')
 
     scale = Param(0.08, min=0.02, max=1.0, doc="the seed's Jar(6, 3) scaled by this (0.08: 0.48 x 0.24)")
     spacing = Param(0.02, min=0.005, max=0.1, doc="particle spacing (smoothing length is twice it)")
@@ -37,7 +40,7 @@ class Tap(Sketch):
         self.water.behave(
             b.Emitter.tap(position=(0.5 * lx, top, 0.5 * lz), direction=(0.0, -1.0, 0.0), nozzle_radius=self.nozzle,
                           speed=self.flow, spacing=s, mass=block_mass(1000.0, s, h)),
-            b.Fluid(smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
+            solver(str(self.solver), smoothing=h, rest_density=1000.0, stiffness=self.stiffness, viscosity=self.viscosity),
             b.Gravity(),
             WallWeights(self.jar, spacing=s),
         )

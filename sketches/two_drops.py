@@ -12,6 +12,7 @@ The seed's absolute numbers (k = 0.1013, mu = 1.5) belong to its sparser
 discretisation; ``--set smoothing=0.97`` brings it back.
 """
 from isoflow import Param, Sketch, behaviors as b
+from isoflow.behaviors.solvers import solver, solver_param
 from isoflow.behaviors.fluid import lattice_density
 from isoflow.kernels import poly6_at_zero
 
@@ -22,6 +23,8 @@ CUBE, GRID_SPACE, MASS = 2.0, 3, 0.1
 
 class TwoDrops(Sketch):
     """Two cubic drops of 6x6x6 agents collide (the seed's demo, figures 3-5)."""
+
+    solver = solver_param('wcsph')
 
     stiffness = Param(2.0, min=1e-6, max=1000.0,
                       doc="pressure stiffness k of eq. 9 (the seed's 'initial pressure'; 1000x lower: figure 4)")
@@ -47,7 +50,7 @@ class TwoDrops(Sketch):
                              velocity=(0.0, 0.08, 0.4), mass=MASS)
         # negative pressure is kept: the drops' surfaces pull together like liquid drops
         self.fluid.behave(
-            b.Fluid(smoothing=h, rest_density=rho0, eos="linear", stiffness=self.stiffness,
+            solver(str(self.solver), smoothing=h, rest_density=rho0, eos="linear", stiffness=self.stiffness,
                     viscosity=self.viscosity, clamp_pressure=False),
             b.Gravity(g=(0.0, -float(self.gravity), 0.0)),
         )

@@ -148,9 +148,9 @@ class _Coupling(Behavior):
     def h(self) -> float:
         if self.smoothing > 0:
             return self.smoothing
-        from .fluid import Fluid
+        from .solver import FluidSolver
         for b in self.other.behaviors:
-            if isinstance(b, Fluid):
+            if isinstance(b, FluidSolver):
                 return b.smoothing
         raise ParamError(f"{self.param_prefix}: swarm {self.other.name!r} has no Fluid behavior; "
                          f"give smoothing= explicitly")

@@ -46,6 +46,7 @@ from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
 from .base import Behavior
+from .solver import FluidSolver
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -56,6 +57,10 @@ ivec3 = ti.math.ivec3
 U_RHO0, U_STIFF, U_GAMMA, U_EOS, U_CLAMP, U_MU, U_GCORR = 6, 7, 8, 9, 10, 11, 12
 #: type-I boundary particles: eq. 7's D and r0, repulsion on, pressure mirrored, friction
 U_BD, U_BR0, U_BLJ, U_BMIRROR, U_BFRICTION = 16, 17, 18, 19, 20
+#: mirror particles: their drag in the implicit solvers (2 no-slip, 0 free-slip)
+U_MFRICTION = 21
+#: type-I boundary particles: the scale of their density share in the implicit solvers
+U_BSCALE = 22
 #: wall weights: table range and step, eq. 18 distance and switch, pressure term, friction
 U_WDMAX, U_WINVDD, U_WNZ, U_WPUSHD, U_WPUSH, U_WPGRAD, U_WFRICTION = 24, 25, 26, 27, 28, 29, 30
 #: signed distance grid: origin (3), cell, 1/cell, dims (3)
@@ -546,7 +551,26 @@ def dummies():
         _DUMMY["sdf"] = ti.ndarray(ti.f32, (2, 2, 2))
         _DUMMY["zt"] = ti.ndarray(ti.f32, (3, 2))
         _DUMMY["rho"] = ti.ndarray(ti.f32, 1)
+        _DUMMY["i1"] = ti.ndarray(ti.i32, (1, 8))
     return _DUMMY
+
+
+def boundary_slots(fluid, boundaries: list, dt: float) -> dict:
+    """The kernels' boundary slots (``bp``, ``mp``, ``ww``) filled by the boundary methods taking
+    part (each writes its uniforms into ``fluid.uniforms`` too); unused slots get placeholders."""
+    d = dummies()
+    slots = {"bp": (False, d["f3"], d["f1"], d["cs"]),
+             "mp": (False, d["f3"], d["f1"], d["cs"]),
+             "ww": (False, d["sdf"], d["zt"]),
+             "mp_source": (d["i1"], 0)}     # the mirrors' agents (the implicit solvers' own-mirror term)
+    for b in boundaries:
+        got = b.fluid_slots(fluid, dt)
+        clash = set(got) & {k for k, v in slots.items() if v[0] is True}
+        if clash:
+            raise ParamError(f"swarm {fluid.swarm.name!r}: two boundary behaviors use the same "
+                             f"slot ({', '.join(clash)}); keep one of each method")
+        slots.update(got)
+    return slots
 
 
 class FluidBoundary(Behavior):
@@ -558,6 +582,10 @@ class FluidBoundary(Behavior):
     ``prepare`` runs before the density pass, ``after_density`` between the
     passes, ``after_forces`` after them.
     """
+
+    #: the method's particles are made from the agents' positions (mirrors): a solver that moves
+    #: agents within its step (PBF) calls ``prepare`` again before each of its density passes
+    follows_agents = False
 
     def fluid_slots(self, fluid: "Fluid", dt: float) -> dict:
         return {}
@@ -572,19 +600,18 @@ class FluidBoundary(Behavior):
         pass
 
 
-class Fluid(Behavior):
-    """SPH fluid of Müller et al. 2003 (seed sections 2-3): density, pressure, viscosity."""
+class Fluid(FluidSolver):
+    """SPH fluid of Müller et al. 2003 (seed sections 2-3): density, pressure, viscosity.
 
-    default_name = "fluid"
+    The ``wcsph`` solver: explicit weakly compressible SPH under the stage's integrator."""
+
+    solver_name = "wcsph"
     reads = ("pos", "vel", "mass")
     writes = ("density", "pressure", "acc")
 
-    smoothing = Param(0.1, min=1e-4, max=1e3, doc="smoothing length h, the kernels' support (section 3.2.4)")
-    rest_density = Param(1000.0, min=1e-9, max=1e9, doc="rest density rho0 of eqs. 9 and 10")
     eos = Param("tait", choices=("linear", "tait"), doc="equation of state: linear eq. 9 or Tait eq. 10")
     stiffness = Param(50000.0, min=0.0, max=1e12, doc="k of eq. 9 or B of eq. 10 (pressure units)")
     gamma = Param(7.0, min=1.0, max=10.0, doc="exponent gamma of the Tait equation, eq. 10")
-    viscosity = Param(3.5, min=0.0, max=1e9, doc="viscosity coefficient mu of eq. 11")
     normalize_density = Param(False, doc="Shepard-normalise the density (section 2.1)")
     gradient_correction = Param(True, doc="scale grad W so the pressure gradient is exact on the rest lattice "
                                           "(1/C, C = 0.947 at h = 2 spacings)")
@@ -600,15 +627,7 @@ class Fluid(Behavior):
         self._gfactor = 1.0
         self.uniforms = Uniforms(U_SIZE)
 
-    @property
-    def boundaries(self) -> list:
-        """The enabled boundary behaviors of this swarm: they take part in both passes."""
-        return [b for b in self.swarm.behaviors.active() if isinstance(b, FluidBoundary)]
-
     # -- stepping ------------------------------------------------------------
-    def neighbor_radius(self):
-        return self.smoothing
-
     def length_scale(self):
         return self.smoothing
 
@@ -656,19 +675,7 @@ class Fluid(Behavior):
                        int(self.clamp_pressure), self.viscosity, self.gradient_factor()])
 
     def _slots(self, boundaries: list, dt: float) -> dict:
-        """Arrays of the boundary methods taking part (each writes its uniforms too)."""
-        d = dummies()
-        slots = {"bp": (False, d["f3"], d["f1"], d["cs"]),
-                 "mp": (False, d["f3"], d["f1"], d["cs"]),
-                 "ww": (False, d["sdf"], d["zt"])}
-        for b in boundaries:
-            got = b.fluid_slots(self, dt)
-            clash = set(got) & {k for k, v in slots.items() if v[0]}
-            if clash:
-                raise ParamError(f"swarm {self.swarm.name!r}: two boundary behaviors use the same "
-                                 f"slot ({', '.join(clash)}); keep one of each method")
-            slots.update(got)
-        return slots
+        return boundary_slots(self, boundaries, dt)
 
     def apply(self, dt: float) -> None:
         s = self.swarm

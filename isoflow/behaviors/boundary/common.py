@@ -17,12 +17,13 @@ def as_boundaries(obj):
 
 
 def fluid_of(swarm):
-    """The Fluid behavior of ``swarm`` (None if it has none)."""
-    from ..fluid import Fluid
+    """The fluid solver behavior of ``swarm`` (any :class:`~isoflow.behaviors.solver.FluidSolver`;
+    None if it has none)."""
+    from ..solver import FluidSolver
     if swarm is None:
         return None
     for b in swarm.behaviors:
-        if isinstance(b, Fluid):
+        if isinstance(b, FluidSolver):
             return b
     return None
 

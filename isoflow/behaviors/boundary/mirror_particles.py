@@ -38,7 +38,7 @@ import taichi as ti
 from ...errors import GeometryError
 from ...params import Param
 from ...swarm import ACC, AGE, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
-from ..fluid import Fluid, FluidBoundary
+from ..fluid import U_MFRICTION, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached
 
@@ -108,6 +108,27 @@ def _mirror_repulsion(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, r0: t
 
 @cached
 @ti.kernel
+def _project(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, dmin: ti.f32, depth: ti.f32,
+             serial: ti.template()):
+    """Collision response for the implicit solvers: an agent closer than ``dmin`` to a wall (or
+    behind it, by less than ``depth``) is put back at ``dmin`` and loses its velocity into the wall."""
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        x = f3[POS, i]
+        v = f3[VEL, i]
+        for p in range(nplanes):
+            d, nrm, covered = _wall(planes, p, x, depth)   # padded: agents squeezed out at an edge
+            if covered and -depth < d < dmin:
+                x += (dmin - d) * nrm
+                vn = v.dot(nrm)
+                if vn < 0.0:
+                    v -= vn * nrm
+        f3[POS, i] = x
+        f3[VEL, i] = v
+
+
+@cached
+@ti.kernel
 def _copy_state(f1: ND1, m1: ND1, mi: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
     ti.loop_config(serialize=serial)
     for j in range(n):
@@ -120,6 +141,7 @@ class MirrorParticles(FluidBoundary):
     """Type II virtual particles mirrored across planar walls, in the same time step."""
 
     default_name = "walls"
+    follows_agents = True
     reads = ("pos", "vel", "mass", "density", "pressure")
     writes = ("density", "acc")
 
@@ -196,20 +218,33 @@ class MirrorParticles(FluidBoundary):
 
     def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
         m = self.mirrors
-        return {"mp": (True, m.f3, m.f1, m.space.cell_start(m))}
+        fluid.uniforms.set(U_MFRICTION, 2.0 if self.wall == "no_slip" else 0.0)
+        return {"mp": (True, m.f3, m.f1, m.space.cell_start(m)), "mp_source": (m.i1, m.attrs["source"].row)}
 
     def after_forces(self, fluid: Fluid, dt: float) -> None:
         from ... import backend
-        if self.repulsion <= 0:
+        if self.repulsion <= 0 or not fluid.explicit:   # implicit solvers: the wall is in the constraint
             return
         s = self.swarm
         D = max(self.repulsion * fluid.sound_speed() ** 2, self.stage.vmax(s.name) ** 2)
         _mirror_repulsion(s.f3, s.n, self._planes, self._nplanes, self.contact * fluid_spacing(fluid), D,
                           backend.serial(s.n))
 
+    def after_step(self, dt: float) -> None:
+        """Implicit solvers: a mirror's gradient vanishes as its agent reaches the wall (the two
+        meet), so agents that come closer than a quarter spacing are put back (collision response,
+        as in Macklin & Müller 2013's loop). The explicit solver has eq. 7's repulsion instead."""
+        from ... import backend
+        f = fluid_of(self.swarm)
+        s = self.swarm
+        if f is None or f.explicit or self._planes is None or s.n == 0:
+            return
+        sf = fluid_spacing(f)
+        _project(s.f3, s.n, self._planes, self._nplanes, 0.25 * sf, f.smoothing, backend.serial(s.n))
+
     def length_scale(self):
         f = fluid_of(self.swarm)
-        if f is None or self.swarm.n == 0 or self.repulsion <= 0:
+        if f is None or self.swarm.n == 0 or self.repulsion <= 0 or not f.explicit:
             return None
         return 0.25 * self.contact * fluid_spacing(f)
 

@@ -55,7 +55,7 @@ import numpy as np
 
 from ...errors import GeometryError
 from ...params import Param
-from ..fluid import Fluid, FluidBoundary, U_BD
+from ..fluid import Fluid, FluidBoundary, U_BD, U_BSCALE
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 
@@ -98,7 +98,7 @@ class VirtualParticles(FluidBoundary):
 
     def length_scale(self):
         f = fluid_of(self.swarm)
-        if f is None or self.swarm.n == 0:
+        if f is None or self.swarm.n == 0 or not f.explicit:   # implicit solvers: no eq. 7 repulsion
             return None
         return 0.25 * self.r0(f)
 
@@ -140,7 +140,41 @@ class VirtualParticles(FluidBoundary):
         D = max(self.repulsion * fluid.sound_speed() ** 2, self.stage.vmax(self.swarm.name) ** 2)
         fluid.uniforms.set(U_BD, [D, self.r0(fluid), 1,
                                   int(self.pressure == "mirror"), self.friction])
+        if not fluid.explicit:
+            fluid.uniforms.set(U_BSCALE, self.density_scale(fluid))
         return {"bp": (True, b.f3, b.f1, b.space.cell_start(b))}
+
+    def density_scale(self, fluid) -> float:
+        """For the implicit solvers: the factor on the boundary particles' share that gives an
+        agent of a fluid lattice resting on a flat wall (half a fluid spacing from it) exactly
+        rho0 with the solver's kernel (``fluid.kernel_np``). The layers, from half a fluid
+        spacing behind the wall at the boundary spacing, leave the slab next to the wall
+        empty and sample the coarse kernel (h = 2 spacings) otherwise than the fluid lattice:
+        measured, they give 43% of the missing share with the cubic kernel, and a solver that
+        drives the density to rho0 exactly then pulls the first layer half a spacing into the
+        wall. The explicit solver keeps the unscaled particles (its pressure is clamped and
+        the repulsion of eq. 7 holds the layer)."""
+        sf = fluid_spacing(fluid)
+        sb = self.boundary_spacing(fluid)
+        layers = self.layer_count(fluid)
+        key = (round(sf, 12), round(sb, 12), layers, round(fluid.smoothing, 12), type(fluid).__name__)
+        if getattr(self, "_scale_key", None) != key:
+            h = fluid.smoothing
+            m = int(math.ceil(h / sf)) + 1
+            ax = sf * np.arange(-m, m + 1)
+            fl = np.array([[x, 0.5 * sf + k * sf, z] for x in ax for z in ax for k in range(m + 1)])
+            mb = int(math.ceil(h / sb)) + 1
+            axb = sb * np.arange(-mb, mb + 1)
+            bl = np.array([[x, -0.5 * sf - k * sb, z] for x in axb for z in axb for k in range(layers)])
+            full = np.array([[x, 0.5 * sf + k * sf, z] for x in ax for z in ax for k in range(-m - 1, m + 1)])
+            a = np.array([0.0, 0.5 * sf, 0.0])
+            W = fluid.kernel_np
+            rest = W(np.linalg.norm(full - a, axis=1)).sum()       # per unit fluid mass
+            own = W(np.linalg.norm(fl - a, axis=1)).sum()
+            wall = (sb / sf) ** 3 * W(np.linalg.norm(bl - a, axis=1)).sum()
+            self._scale = float((rest - own) / wall) if wall > 0 else 1.0
+            self._scale_key = key
+        return self._scale
 
     def detach(self) -> None:
         if self.particles is not None and self.stage is not None:

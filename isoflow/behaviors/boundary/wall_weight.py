@@ -75,7 +75,12 @@ def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32,
 
 
 def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
-    """Z_rho, Z_grad, Z_visc (rows) at d = linspace(0, h, nz) for a plane wall (figure 6).
+    """Z_rho, Z_grad, Z_visc, Z_cubic, Z_cgrad (rows) at d = linspace(0, h, nz) for a plane wall
+    (figure 6).
+
+    Z_cubic and Z_cgrad = |sum_w V_w grad W_cubic . n| are the implicit solvers' (DFSPH, PBF)
+    density share of the wall and its gradient, with their kernel (the cubic spline scaled to
+    the poly6 lattice sum, :func:`isoflow.kernels.cubic_lattice_scale`).
 
     Wall particles on the lattice of the fluid, behind the plane: normal
     offsets -(s/2 + k s), lateral offsets (a s, b s) aligned with the agent.
@@ -89,7 +94,9 @@ def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
     ax, az = ax.ravel(), az.ravel()
     layers = -(0.5 * s + s * np.arange(int(math.ceil(h / s)) + 1))
     d = np.linspace(0.0, h, nz)
-    out = np.zeros((3, nz))
+    from ...kernels import cubic_dw_np, cubic_lattice_scale, cubic_np
+    sigma = cubic_lattice_scale(s, h)
+    out = np.zeros((5, nz))
     c_poly = 315.0 / (64.0 * math.pi * h ** 9)
     c_spiky = 15.0 / (math.pi * h ** 6)
     c_lap = 45.0 / (math.pi * h ** 6)
@@ -102,9 +109,13 @@ def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore"):
             gn = np.where(inside & (r > 0), -3.0 * c_spiky * (h - r) ** 2 / r * dy, 0.0)
         lap = np.where(inside, c_lap * (h - r), 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gc = np.where(inside & (r > 0), cubic_dw_np(r, h) / r * dy, 0.0)   # grad W_cubic . n
         out[0, k] = V * w.sum()
         out[1, k] = -V * gn.sum()   # the gradient points into the wall (-n): store its size
         out[2, k] = V * lap.sum()
+        out[3, k] = V * sigma * cubic_np(r, h).sum()   # Z_cubic: the implicit solvers' Z_rho
+        out[4, k] = -V * sigma * gc.sum()              # its gradient's size (d/dd Z_cubic = -Z_cgrad)
     out[:, -1] = 0.0
     return out.astype(np.float32)
 
@@ -146,7 +157,7 @@ class WallWeights(FluidBoundary):
 
     def length_scale(self):
         f = fluid_of(self.swarm)
-        if f is None:
+        if f is None or not f.explicit:   # implicit solvers: the wall is in the density constraint
             return None
         return max(self.wall_distance * self._spacing(f), 0.25 * f.smoothing)
 
@@ -192,8 +203,12 @@ class WallWeights(FluidBoundary):
         if not self.push or f is None or self._sdf is None or self.swarm.n == 0:
             return
         s = self.swarm
-        _push_back(s.f3, s.n, self._sdf, f.uniforms.sync(), self.wall_distance * self._spacing(f), 1.0 / dt,
-                   backend.serial(s.n))
+        # the implicit solvers keep agents at the rest distance through the density constraint; for
+        # them eq. 18 is collision response only, at half the distance (at the full distance it
+        # fights the constraint: the first layer rests there, and measured in the dam break the
+        # mean compression doubled)
+        d = self.wall_distance * self._spacing(f) * (1.0 if f.explicit else 0.5)
+        _push_back(s.f3, s.n, self._sdf, f.uniforms.sync(), d, 1.0 / dt, backend.serial(s.n))
 
     def wall_density_fraction(self, fluid: Fluid, d: float) -> float:
         """Z_rho at distance ``d`` (for docs and tests)."""

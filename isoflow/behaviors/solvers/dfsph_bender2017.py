@@ -1,0 +1,359 @@
+"""DFSPH: divergence-free SPH, Bender & Koschier 2015 ("Divergence-free smoothed particle
+hydrodynamics", SCA) and 2017 ("Divergence-free SPH for incompressible and viscous fluids", TVCG).
+
+Two implicit pressure solvers keep the fluid incompressible with time steps
+bounded only by the CFL condition on velocity, not by a sound speed:
+
+* the **constant-density solver** (2017, section 4.2) makes the density
+  predicted at the end of the step equal rho0,
+* the **divergence-free solver** (section 4.1) makes the density's rate of
+  change zero, which removes the springiness of explicit WCSPH.
+
+Both use the factor of eq. 9 (2017), here written with ``k_i = kappa_i / rho_i``::
+
+    1 / alpha_i = |sum_j m_j grad W_ij + g_b|^2 + m_i sum_j m_j |grad W_ij|^2
+    k_i = (rho*_i - rho0) alpha_i / dt^2            (constant density, eq. 11)
+    k_i = (D rho_i / Dt) alpha_i / dt               (divergence, eq. 13)
+    v_i -= dt [ sum_j m_j (k_i + k_j) grad W_ij + k_i g_b ]      (eqs. 12, 14)
+
+with the predicted density ``rho*_i = rho_i + dt sum_j m_j (v_i - v_j) . grad W_ij
++ dt g_b . v_i`` (eq. 10). Both solves are Jacobi iterations over all agents at
+once, each one pass for the velocity update and one for the residual (one
+launch), until the mean compression residual over the fluid is below the
+tolerance (at least ``min_iterations``), or ``max_iterations`` are spent: then
+the stats say "not converged" and the step goes on. Only compression counts,
+and pressures never fall below zero, so the free surface is not pulled in.
+
+The update is a relaxed (``omega``, 0.5) projected Jacobi step on each agent's
+total k of the step, ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)``, as in
+the authors' own implementation (SPlisHSPlasH) rather than the paper's sum of
+non-negative increments: a pressure can fall again where its agent expands, so
+a warm start that overshoots is taken back, never below zero (plain Jacobi,
+omega = 1, diverges once pressures may fall: measured here). Warm starts
+(2017, section 4.3) begin each solve from the previous step's pressures: the
+density solve from every agent's k (mostly hydrostatic: the pressure itself
+carries over between steps of another size), the divergence solve from the
+impulse k dt of the agents that compress at the start. Both are kept in rows
+of the swarm, so they follow the agents through the sort. Measured on a
+resting column, half a warm start (the paper's choice for the increments)
+needed 33 iterations a step against 2.
+
+One substep, with the stage (see :mod:`isoflow.behaviors.solver`)::
+
+    bin at x_n; rho_n, alpha_n, neighbour lists (begin)
+    divergence-free solve on v_n (begin)
+    non-pressure accelerations a: eq. 11 viscosity, XSPH, every other behavior
+    v* = v_n + dt (a + g); constant-density solve on v* (finish)
+    x_{n+1} = x_n + dt v*; v_{n+1} = v* (finish)
+
+which is the loop of the 2017 paper's algorithm 1 started at its neighbourhood
+update. The neighbour lists keep ``m_j grad W_ij`` of the step, so each
+iteration is a gather of neighbour velocities (or k) against stored vectors.
+The kernel is the cubic spline for the density and its own gradient (see
+:mod:`isoflow.behaviors.solvers.incompressible`); the pressure reported in the
+``pressure`` row is ``p_i = (k_i + k^v_i) rho_i^2``: both solves push the agents
+over the step (at rest the divergence solve carries part of the weight).
+"""
+import taichi as ti
+
+from ...backend import REDUCE_BLOCK
+from ...kernels import coeffs_from, cubic_from
+from ...launch import cached
+from ...params import Param
+from ...space import GridND, load_grid
+from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
+from ...sdf import SDF3
+from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
+from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
+                             gather_mirrors, serial)
+
+vec3 = ti.math.vec3
+vec4 = ti.math.vec4
+#: the f1 rows DFSPH adds to its swarm: the warm starts of the two solves (k, and k dt)
+ROW_KAPPA = "dfsph_kappa"
+ROW_KAPPA_V = "dfsph_kappa_v"
+#: the density (in rho0, walls included) below which an agent is at a free surface and the
+#: divergence solve leaves it alone (its deficient neighbourhood makes D rho / Dt meaningless)
+U_SURFACE = U_SOLVER
+#: the weight of the relaxed Jacobi update
+U_OMEGA = U_SOLVER + 1
+
+
+@cached
+@ti.kernel
+def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr: NBR, nn: IDX, gw: GW,
+                alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, serial: ti.template(),
+                use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
+                use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
+                use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> ti.i32:
+    """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
+    m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
+    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). Returns the
+    largest neighbour count (the lists grow and the pass reruns when it exceeds them)."""
+    stats[0] = 0.0
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        g = load_grid(grid)
+        k = coeffs_from(u, 0)
+        cw = cubic_from(u, U_CUBIC)
+        xi = f3[POS, i]
+        rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
+        rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
+                                    mi, msrc)
+        if ti.static(use_mp):   # mirrors as ghost agents in the lists
+            mr, mS, mQ, mc, cnt = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw)
+            rho += mr
+            S += mS
+            Q += mQ
+            cb += mc * u[U_MFRICTION] / u[U_RHO0]
+        rho += rb
+        S += gb
+        den = S.dot(S) + Q
+        # an agent with (almost) no neighbours and no wall has no factor: den is ~(rho/h)^2 times
+        # the neighbour count in a full neighbourhood
+        alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
+        f1[DENSITY, i] = rho
+        nn[i] = cnt
+        bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
+        acc = vec3(0.0)
+        if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
+            rho0 = u[U_RHO0]
+            vi = f3[VEL, i]
+            acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
+            w3[i] = (u[U_XSPH] / rho0) * ax
+        f3[ACC, i] = acc
+        ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
+    return ti.cast(stats[0], ti.i32)
+
+
+@ti.func
+def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
+          gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
+          serial: ti.template()):
+    """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
+    changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
+    density solve, dt for the divergence: what carries over to the next step's warm start)."""
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        ki = kk[i]
+        f1[krow, i] += ki * dtp
+        cnt = ti.min(nn[i], nbr.shape[1])
+        b = bnd[i]
+        a = ki * vec3(b[0], b[1], b[2])
+        for t in range(cnt):
+            j = nbr[i, t]
+            a += (ki + kk[-j - 1 if j < 0 else j]) * gw[i, t]    # a mirror pushes with its agent's k
+        f3[VEL, i] -= dt * a
+
+
+@ti.func
+def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(), nbr: ti.template(),
+              nn: ti.template(), gw: ti.template(), bnd: ti.template(), dt: ti.f32, density: ti.template()):
+    """Agent i's residual at the current velocities: the predicted compression rho* - rho0
+    (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
+    rho0 = u[U_RHO0]
+    vi = f3[VEL, i]
+    cnt = ti.min(nn[i], nbr.shape[1])
+    b = bnd[i]
+    div = vi.dot(vec3(b[0], b[1], b[2]))
+    for t in range(cnt):
+        j = nbr[i, t]
+        vj = vec3(0.0)
+        if j >= 0:
+            vj = f3[VEL, j]
+        else:           # a mirror: its agent's velocity, negated (no-slip)
+            vj = -f3[VEL, -j - 1]
+        div += gw[i, t].dot(vi - vj)
+    r = 0.0
+    if ti.static(density):
+        r = f1[DENSITY, i] + dt * div - rho0
+    elif f1[DENSITY, i] >= u[U_SURFACE] * rho0:
+        r = div * dt
+    return r
+
+
+@cached
+@ti.kernel
+def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
+               krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
+               warm: ti.f32, stats: STATS, serial: ti.template()) -> ti.f32:
+    """One Jacobi iteration of a solve, as one launch.
+
+    With ``start``, the warm start: agents compressed before any pressure get ``warm`` times
+    the previous step's dt-free pressure, the others none. Then the kick of the pending
+    change of k (:func:`_kick`), then the residual r at the new velocities and the relaxed,
+    projected Jacobi update of each agent's total k for the step:
+    ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)`` (eqs. 11 and 13, both r alpha / dt^2;
+    the pressure may fall where an agent expands, never below zero), kept as the pending
+    change for the next kick. Returns the sum of the positive residuals over the agents (the
+    caller divides by n rho0)."""
+    if ti.static(start):
+        ti.loop_config(serialize=serial)
+        for i in range(n):
+            r0 = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density)
+            kk[i] = warm * f1[krow, i] / dtp if (r0 > 0.0 or ti.static(density)) else 0.0
+            f1[krow, i] = 0.0
+    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, serial)
+    stats[1] = 0.0
+    ti.loop_config(serialize=serial)
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+        omega = u[U_OMEGA]
+        tot = 0.0
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density)
+            k_now = f1[krow, i] / dtp
+            kk[i] = ti.max(k_now + omega * r * alpha[i] / (dt * dt), 0.0) - k_now
+            tot += ti.max(r, 0.0)
+        ti.atomic_add(stats[1], tot)
+    return stats[1]
+
+
+@cached
+@ti.kernel
+def _predict(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, w3: V3, xsph: ti.template(),
+             serial: ti.template()):
+    """v* = v + dt (a + g) with the non-pressure accelerations of the step (and XSPH's change)."""
+    g = vec3(gx, gy, gz)
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        v = f3[VEL, i] + dt * (f3[ACC, i] + g)
+        if ti.static(xsph):
+            v += w3[i]
+        f3[VEL, i] = v
+
+
+@cached
+@ti.kernel
+def _drift(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, krow: ti.i32,
+           kvrow: ti.i32, stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
+    """x += dt v; ages; the pressure row p = (k + k_v) rho^2 (the divergence solve's k_v carries
+    part of the load at rest); stats (max |v|^2, max |a|^2 of the non-pressure accelerations,
+    non-finite count)."""
+    stats[0] = 0.0
+    stats[1] = 0.0
+    stats[2] = 0.0
+    ti.loop_config(serialize=serial)
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+        g = vec3(gx, gy, gz)
+        vm, am, bad = 0.0, 0.0, 0.0
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+            v = f3[VEL, i]
+            x = f3[POS, i] + dt * v
+            f3[POS, i] = x
+            f1[AGE, i] += dt
+            rho = f1[DENSITY, i]
+            f1[PRESSURE, i] = (f1[krow, i] + f1[kvrow, i] / dt) * rho * rho   # both solves' pushes
+            a = f3[ACC, i] + g
+            ok = 1
+            for d in ti.static(range(3)):
+                if not (ti.abs(x[d]) < 3.0e38 and ti.abs(v[d]) < 3.0e38 and ti.abs(a[d]) < 3.0e38):
+                    ok = 0
+            if ok:
+                vm = ti.max(vm, v.dot(v))
+                am = ti.max(am, a.dot(a))
+            else:
+                bad += 1.0
+        ti.atomic_max(stats[0], vm)
+        ti.atomic_max(stats[1], am)
+        ti.atomic_add(stats[2], bad)
+    return stats[0], stats[1], stats[2]
+
+
+class DFSPH(ImplicitSolver):
+    """Divergence-free SPH (Bender & Koschier 2015, 2017): incompressible water at CFL steps."""
+
+    solver_name = "dfsph"
+    adds = {ROW_KAPPA: (1, 0.0), ROW_KAPPA_V: (1, 0.0)}
+
+    divergence = Param(True, doc="run the divergence-free solve (2017, section 4.1): no springiness")
+    divergence_tolerance = Param(0.1, min=1e-4, max=10.0,
+                                 doc="divergence solve: stop when the mean rate of compression times dt is "
+                                     "below this (% of rho0)")
+    max_divergence_iterations = Param(100, min=1, max=10000, doc="divergence solve: at most this many iterations")
+    omega = Param(0.5, min=0.05, max=1.0,
+                  doc="weight of the relaxed Jacobi update of the pressures (1: plain Jacobi, which can diverge "
+                      "once pressures may fall)")
+    warm_start = Param(True, doc="start each solve from the previous step's pressures (2017, section 4.3)")
+    surface_density = Param(0.8, min=0.0, max=1.0,
+                            doc="divergence solve: agents below this density (in rho0, walls included) are at a "
+                                "free surface and left alone")
+
+    def write_solver_uniforms(self, u) -> None:
+        u.set(U_SURFACE, [self.surface_density, self.omega])
+
+    # -- the substep ---------------------------------------------------------------
+    def begin(self, dt: float) -> None:
+        s = self.swarm
+        if s.n == 0 or not self.enabled:
+            self._stats = {"iterations": 0, "divergence_iterations": 0, "density_error": 0.0, "converged": True}
+            return
+        sp = s.space
+        if sp is None:
+            raise RuntimeError(f"fluid {self.param_prefix!r}: its swarm is in no space")
+        slots = self._boundaries(dt)
+        u = self.uniforms.sync()
+        ws = self.ws
+        ws.ensure(s.capacity)
+        ser = serial(s.n)
+        cs = sp.cell_start(s)
+        while True:
+            most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
+                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots)
+            if most <= ws.cap:
+                break
+            ws.ensure(s.capacity, grow_to=most)
+        self._stats = {"iterations": 0, "divergence_iterations": 0, "density_error": 0.0,
+                       "divergence_error": 0.0, "converged": True}
+        if self.divergence:
+            it, err = self._solve(dt, density=False)
+            self._stats["divergence_iterations"] = it
+            self._stats["divergence_error"] = err
+
+    def _viscous(self) -> bool:
+        return self.viscosity > 0 or self.xsph > 0
+
+    def apply(self, dt: float) -> None:
+        """Nothing more: the non-pressure forces of the fluid itself (eq. 11 viscosity with the
+        walls' friction, XSPH) are summed by the begin pass, which visits the same neighbours."""
+
+    def finish(self, dt: float, g):
+        s = self.swarm
+        ws = self.ws
+        if s.n == 0 or not ws.arrays:
+            return 0.0, 0.0, 0.0
+        ser = serial(s.n)
+        _predict(s.f3, s.n, dt, *g, ws["v3"], self.xsph > 0, ser)
+        it, err = self._solve(dt, density=True)
+        self._stats["iterations"] = it
+        self._stats["density_error"] = err
+        return _drift(s.f3, s.f1, s.n, dt, *g, s.attrs[ROW_KAPPA].row, s.attrs[ROW_KAPPA_V].row, ws.stats, ser)
+
+    def _solve(self, dt: float, density: bool):
+        """Jacobi iterations of one solve; returns (iterations, mean residual in % of rho0)."""
+        s = self.swarm
+        ws = self.ws
+        ser = serial(s.n)
+        u = self.uniforms.sync()
+        row = s.attrs[ROW_KAPPA if density else ROW_KAPPA_V].row
+        if density:
+            tol, lo, hi = self.tolerance, self.min_iterations, self.max_iterations
+        else:
+            tol, lo, hi = self.divergence_tolerance, 1, self.max_divergence_iterations
+        lo = min(lo, hi)
+        kk = ws["k"]
+        # the warm-start rows keep what carries over between steps of another size: the pressure
+        # itself (k) for the density solve (mostly hydrostatic), the impulse (k dt) for the divergence
+        dtp = 1.0 if density else dt
+        scale = 100.0 / (s.n * self.rest_density)
+        warm = 1.0 if self.warm_start else 0.0
+        it = 0
+        while True:
+            err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
+                             dt, dtp, density, it == 0, warm, ws.stats, ser) * scale
+            if (err <= tol and it >= lo) or it >= hi:
+                break
+            it += 1
+        if err > tol:
+            self._stats["converged"] = False
+            self.unconverged += 1
+        return it, err

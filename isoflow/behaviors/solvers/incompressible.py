@@ -1,0 +1,469 @@
+"""What the implicit solvers (DFSPH, PBF) share: their kernel, neighbour lists, the walls' terms,
+viscosity.
+
+Both solvers keep the density of every agent at the rest density ``rho0`` by
+solving for velocity (DFSPH) or position (PBF) corrections along the gradient
+of the density sum
+
+    rho_i = sum_j m_j W_ij + rho_b(x_i).
+
+**The kernel.** The explicit solver's pair (poly6 density, spiky gradient,
+the ISO report's section 3.2) does not suit a solver that differentiates its
+density: the constraint's own gradient must be that of the density sum (else
+predicted and summed densities part), and poly6's own gradient peaks at
+q = 0.45 and vanishes towards r = 0, so under the solvers' pressure agents
+paired up: measured, four agents of a resting column ended at one point. Both
+implicit solvers therefore use the cubic B-spline (Monaghan 1992; the kernel of
+Bender & Koschier's DFSPH) for W and grad W, scaled so that a rest lattice of
+the poly6-calibrated masses (:func:`isoflow.behaviors.fluid.block_mass`, which
+every sketch uses) has exactly rho0 (:func:`isoflow.kernels.cubic_lattice_scale`).
+Per agent, one pass after binning gathers
+
+* the neighbours j within h and ``m_j grad W_ij`` for each (:func:`gather`),
+* ``S_i = sum_j m_j grad W_ij + g_b`` and ``Q_i = m_i sum_j m_j |grad W_ij|^2``,
+  the two parts of the factor's denominator (Bender & Koschier 2017, eq. 9),
+* the walls' share: ``rho_b``, ``g_b = sum_b m_b grad W_ib`` and the friction
+  coefficient ``c_b = sum_b (m_b / rho0) lap W_visc`` (:func:`boundary_terms`).
+
+**Boundaries as pieces of the pass.** Each boundary method contributes its
+three terms in its own section of :func:`boundary_terms`, switched on at
+kernel-build time by the slot it fills (``bp``, ``mp``, ``ww``, the same slots
+and uniforms as the explicit solver of :mod:`isoflow.behaviors.fluid`):
+
+* virtual particles (type I): a sum over the boundary swarm, ``m_b`` the
+  particles' masses (each the volume of a fluid agent's share of the wall);
+* mirror particles (type II): the same sum over the mirrors of the step. In
+  PBF a mirror is a wall particle at rest during the projection, except that
+  an agent's own mirror, which moves with it, counts twice in the gradient.
+  DFSPH records the mirrors in its neighbour lists as ghost agents
+  (:func:`gather_mirrors`): in its solves a mirror moves with its agent
+  (velocity negated, no-slip) and pushes with its agent's factor. No-slip
+  walls drag with twice the friction. Agents closer than a quarter spacing to
+  a wall are put back (collision response, ``MirrorParticles.after_step``);
+* wall weights (Harada 2007, eqs. 16-17): ``rho_b = rho0 Z_cubic(phi)``,
+  ``g_b = -rho0 Z_cgrad(phi) n`` and ``c_b = Z_visc(phi) friction`` from the
+  tables of :func:`isoflow.behaviors.boundary.wall_weight.wall_tables`.
+
+Walls are at rest, so they enter the density change only through
+``g_b . v_i``, and the pressure acts on them with the agent's own factor
+alone (the wall has no unknown of its own).
+
+**Viscosity** is two methods that both solvers reuse: the report's eq. 11
+with the viscosity kernel's Laplacian (eq. 15) and the walls' friction as
+eq. 17, an acceleration (:func:`viscosity_pass`), and XSPH (Monaghan 1989;
+Macklin & Müller 2013, eq. 17), a smoothing of the velocities
+``v_i += c sum_j (m_j / rho_j) (v_j - v_i) W_ij`` (:func:`xsph_pass`).
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from ... import backend
+from ...errors import ParamError
+from ...params import Param
+from ...uniforms import Uniforms
+from ...kernels import coefficient_values
+from ..boundary.common import fluid_spacing
+from ..solver import FluidSolver
+from ...backend import REDUCE_BLOCK
+from ...kernels import (coeffs_from, cubic, cubic_from, cubic_grad, cubic_lattice_scale, cubic_np, cubic_values,
+                        viscosity_lap)
+from ...launch import cached
+from ...sdf import SDF3, sdf_info, sdf_value_normal
+from ...space import GridND, cell_coord, load_grid, reach, row_span
+from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
+from ..fluid import U_BFRICTION, U_BSCALE, U_MFRICTION, U_MU, U_RHO0, U_SDF, UNI, ZR, ZTAB, ZV, wall_params, ztable, boundary_slots
+
+vec3 = ti.math.vec3
+vec4 = ti.math.vec4
+#: the wall weight tables' rows of the cubic kernel: the wall's density share and its gradient
+ZC, ZCG = 3, 4
+#: the cubic spline's constants (1/h, and its scaled factors) in the uniform block
+U_CUBIC = 56
+#: the implicit solvers' uniforms after the fluid block of isoflow.behaviors.fluid
+U_XSPH = 48               # XSPH coefficient c
+U_SOLVER = 49             # the solver's own values from here
+U_SIZE = 64
+
+NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
+GW = ti.types.ndarray(dtype=vec3, ndim=2)
+B4 = ti.types.ndarray(dtype=vec4, ndim=1)
+F1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
+V3 = ti.types.ndarray(dtype=vec3, ndim=1)
+STATS = ti.types.ndarray(dtype=ti.f32, ndim=1)
+
+
+@ti.func
+def _particle_terms(i: ti.i32, xi: vec3, b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                    g: ti.template(), k: ti.template(), cw: ti.template(), own: ti.template(), bi: ti.template(),
+                    src: ti.i32):
+    """sum_b m_b W, sum_b m_b grad W (the cubic kernel ``cw``) and sum_b m_b lap W_visc over the particles of one
+    boundary swarm within h of ``xi``. With ``own`` (mirrors), the mirror of agent i itself
+    (``bi[src, b] == i``) moves with it, mirrored: its distance changes twice as fast, and
+    its gradient counts twice."""
+    rho = 0.0
+    gb = vec3(0.0)
+    c = 0.0
+    cc = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_span(bcs, g, cc, xi[0], k.h, dy, dz)
+        for j in range(b, e):
+            d = xi - b3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                m = b1[MASS, j]
+                rho += m * cubic(r2, cw)
+                gm = m * cubic_grad(d, r2, cw)
+                if ti.static(own):
+                    if bi[src, j] == i:
+                        gm *= 2.0
+                gb += gm
+                c += m * viscosity_lap(ti.sqrt(r2), k)
+    return rho, gb, c
+
+
+@ti.func
+def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: ti.template(),
+                   use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                   use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                   use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(),
+                   msrc: ti.i32):
+    """The walls' (rho_b, g_b, c_b) at ``xi`` (see the module docstring), each method one section."""
+    rho0 = u[U_RHO0]
+    cw = cubic_from(u, U_CUBIC)
+    rho = 0.0
+    gb = vec3(0.0)
+    cb = 0.0
+    if ti.static(use_bp):       # virtual particles, type I
+        r, gg, c = _particle_terms(i, xi, b3, b1, bcs, g, k, cw, False, mi, msrc)
+        sc = u[U_BSCALE]        # their share calibrated on a flat wall (VirtualParticles.density_scale)
+        rho += sc * r
+        gb += sc * gg
+        cb += c * u[U_BFRICTION] / rho0
+    if ti.static(use_mp):       # mirror particles, type II, as wall particles at rest
+        r, gg, c = _particle_terms(i, xi, m3, m1, mcs, g, k, cw, True, mi, msrc)
+        rho += r
+        gb += gg
+        cb += c * u[U_MFRICTION] / rho0
+    if ti.static(use_ww):       # wall weights, Harada 2007
+        si = sdf_info(u, U_SDF)
+        wp = wall_params(u)
+        phi, nrm = sdf_value_normal(sdf, si, xi)
+        if phi < wp.dmax:
+            rho += rho0 * ztable(zt, wp, ZC, phi)
+            gb -= rho0 * ztable(zt, wp, ZCG, phi) * nrm
+            cb += ztable(zt, wp, ZV, phi) * wp.friction
+    return rho, gb, cb
+
+
+@ti.func
+def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
+           k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(), record_gw: ti.template(),
+           viscous: ti.template()):
+    """One agent's fluid sums over the grid: rho (eq. 6), S = sum m_j grad W, Q = m_i sum m_j
+    |grad W|^2; records the neighbours (and with ``record_gw`` their m_j grad W_ij) into row i
+    of ``nbr`` / ``gw``. Returns the count too, which may exceed the row (the caller grows it).
+    With ``viscous``, also the sums of eq. 11 and of XSPH, ``sum_j m_j lap W_visc (v_j - v_i)``
+    and ``sum_j m_j W (v_j - v_i)``, for the caller to divide by rho0: the rest volumes
+    m_j / rho0 stand for m_j / rho_j (the fluid is incompressible to the solver's tolerance,
+    and the neighbours' summation densities are not known yet when the pass reaches agent i):
+    one pass instead of two."""
+    mi = f1[MASS, i]
+    vi = f3[VEL, i]
+    rho = 0.0
+    S = vec3(0.0)
+    Q = 0.0
+    av = vec3(0.0)
+    ax = vec3(0.0)
+    cnt = 0
+    cap = nbr.shape[1]
+    c = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_span(cs, g, c, xi[0], k.h, dy, dz)
+        for j in range(b, e):
+            d = xi - f3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                mj = f1[MASS, j]
+                w = cubic(r2, cw)
+                rho += mj * w
+                if j != i:
+                    gv = mj * cubic_grad(d, r2, cw)
+                    S += gv
+                    Q += gv.dot(gv) / mj                       # times m_i below
+                    if ti.static(viscous):
+                        dv = f3[VEL, j] - vi
+                        av += (mj * k.visc_lap * (k.h - ti.sqrt(r2))) * dv
+                        ax += (mj * w) * dv
+                    if cnt < cap:
+                        nbr[i, cnt] = j
+                        if ti.static(record_gw):
+                            gw[i, cnt] = gv
+                    cnt += 1
+    return rho, S, Q * mi, cnt, av, ax
+
+
+@ti.func
+def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                   mi: ti.template(), msrc: ti.i32, g: ti.template(), k: ti.template(), cw: ti.template(),
+                   nbr: ti.template(), gw: ti.template()):
+    """DFSPH's mirrors as ghost agents: each mirror b within h of agent i is recorded in i's list
+    as ``-(source + 1)`` with m_b grad W_ib, so that the solves see it move and push with its
+    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count); the
+    agent's own mirror responds to its own k twice (S counts it twice)."""
+    rho = 0.0
+    S = vec3(0.0)
+    Q = 0.0
+    c = 0.0
+    cap = nbr.shape[1]
+    cc = cell_coord(xi, g)
+    R = reach(k.h, g)
+    for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
+        b, e = row_span(mcs, g, cc, xi[0], k.h, dy, dz)
+        for j in range(b, e):
+            d = xi - m3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                m = m1[MASS, j]
+                src = mi[msrc, j]
+                rho += m * cubic(r2, cw)
+                gv = m * cubic_grad(d, r2, cw)
+                c += m * viscosity_lap(ti.sqrt(r2), k)
+                if src == i:
+                    S += 2.0 * gv
+                else:
+                    S += gv
+                    Q += gv.dot(gv)
+                if cnt < cap:
+                    nbr[i, cnt] = -(src + 1)
+                    gw[i, cnt] = gv
+                cnt += 1
+    return rho, S, Q, c, cnt
+
+
+@ti.func
+def listed_sums(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), k: ti.template(), cw: ti.template(),
+                nbr: ti.template(), cnt: ti.i32):
+    """:func:`gather`'s sums over the recorded neighbours at their current positions."""
+    mi = f1[MASS, i]
+    rho = mi * cw.w
+    S = vec3(0.0)
+    Q = 0.0
+    for t in range(cnt):
+        j = nbr[i, t]
+        d = xi - f3[POS, j]
+        r2 = d.dot(d)
+        if r2 < k.h2:
+            mj = f1[MASS, j]
+            rho += mj * cubic(r2, cw)
+            gv = mj * cubic_grad(d, r2, cw)
+            S += gv
+            Q += gv.dot(gv) * (mi / mj)
+    return rho, S, Q
+
+
+@ti.func
+def viscous_acc(i: ti.i32, f3: ti.template(), f1: ti.template(), k: ti.template(), u: ti.template(),
+                nbr: ti.template(), cnt: ti.i32, cb: ti.f32) -> vec3:
+    """Eq. 11 with eq. 12's 1/rho_i and the walls' friction c_b (eq. 17), over the recorded
+    neighbours of agent i."""
+    xi, vi = f3[POS, i], f3[VEL, i]
+    av = vec3(0.0)
+    for t in range(cnt):
+        j = nbr[i, t]
+        if j < 0:       # a mirror (DFSPH's lists): the walls' drag is c_b
+            continue
+        d = xi - f3[POS, j]
+        r2 = d.dot(d)
+        if r2 < k.h2:
+            av += (f1[MASS, j] / f1[DENSITY, j] * viscosity_lap(ti.sqrt(r2), k)) * (f3[VEL, j] - vi)
+    return (u[U_MU] / f1[DENSITY, i]) * (av - cb * vi)    # the report's eq. 11 with eq. 12
+
+
+@cached
+@ti.kernel
+def viscosity_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, bnd: B4, serial: ti.template()):
+    """acc += :func:`viscous_acc` (eq. 11) for every agent."""
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        k = coeffs_from(u, 0)
+        cnt = ti.min(nn[i], nbr.shape[1])
+        f3[ACC, i] += viscous_acc(i, f3, f1, k, u, nbr, cnt, bnd[i][3])
+
+
+@cached
+@ti.kernel
+def xsph_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, serial: ti.template()):
+    """XSPH (Monaghan 1989; Macklin & Müller 2013, eq. 17): v_i += c sum_j (m_j / rho_ij)
+    (v_j - v_i) W_ij with Monaghan's mean density rho_ij = (rho_i + rho_j) / 2 (symmetric:
+    momentum is kept), all from the same velocities (Jacobi)."""
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        k = coeffs_from(u, 0)
+        cw = cubic_from(u, U_CUBIC)
+        xi, vi = f3[POS, i], f3[VEL, i]
+        ax = vec3(0.0)
+        for t in range(ti.min(nn[i], nbr.shape[1])):
+            j = nbr[i, t]
+            if j < 0:   # a mirror (DFSPH's lists)
+                continue
+            d = xi - f3[POS, j]
+            r2 = d.dot(d)
+            if r2 < k.h2:
+                ax += (2.0 * f1[MASS, j] / (f1[DENSITY, i] + f1[DENSITY, j]) * cubic(r2, cw)) * (f3[VEL, j] - vi)
+        w[i] = u[U_XSPH] * ax
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        f3[VEL, i] += w[i]
+
+
+@cached
+@ti.kernel
+def compression(f1: ND1, n: ti.i32, rho0: ti.f32, out: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
+    """(sum of rho/rho0 - 1 over the agents above rest density, their count, the largest)."""
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = 0.0
+    ti.loop_config(serialize=serial)
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+        s, c, m = 0.0, 0.0, 0.0
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+            e = f1[DENSITY, i] / rho0 - 1.0
+            if e > 0.0:
+                s += e
+                c += 1.0
+                m = ti.max(m, e)
+        ti.atomic_add(out[0], s)
+        ti.atomic_add(out[1], c)
+        ti.atomic_max(out[2], m)
+    return out[0], out[1], out[2]
+
+
+class Workspace:
+    """Per-swarm scratch arrays of an implicit solver, grown with the swarm (never per step)."""
+
+    def __init__(self):
+        self.cap = 48          # neighbours per agent; grown when an agent has more
+        self.capacity = 0
+        self.arrays: dict = {}
+        self.stats = ti.ndarray(ti.f32, 8)
+
+    def ensure(self, capacity: int, grow_to: int = 0) -> bool:
+        """Allocate for ``capacity`` agents (and at least ``grow_to`` neighbours); True if it did."""
+        cap = self.cap
+        if grow_to > cap:
+            cap = int(np.ceil(grow_to * 1.25 / 8.0)) * 8
+        if capacity <= self.capacity and cap == self.cap and self.arrays:
+            return False
+        self.capacity = max(capacity, self.capacity)
+        self.cap = cap
+        c = self.capacity
+        self.arrays = {
+            "nbr": ti.ndarray(ti.i32, (c, cap)),
+            "nn": ti.ndarray(ti.i32, c),
+            "gw": ti.Vector.ndarray(3, ti.f32, (c, cap)),
+            "bnd": ti.Vector.ndarray(4, ti.f32, c),
+            "alpha": ti.ndarray(ti.f32, c),
+            "k": ti.ndarray(ti.f32, c),
+            "v3": ti.Vector.ndarray(3, ti.f32, c),
+            "w3": ti.Vector.ndarray(3, ti.f32, c),
+        }
+        return True
+
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+
+def serial(n: int) -> bool:
+    """The implicit solvers' neighbour passes are heavy: threads from a few thousand agents."""
+    return backend.serial(n, heavy=True)
+
+
+class ImplicitSolver(FluidSolver):
+    """Base of DFSPH and PBF: shared Params, the walls' slots, the scratch arrays, the stats."""
+
+    explicit = False
+    owns_step = True
+    reads = ("pos", "vel", "mass")
+    writes = ("pos", "vel", "density", "pressure", "acc")
+
+    xsph = Param(0.0, min=0.0, max=1.0, doc="XSPH velocity smoothing c (Macklin & Müller 2013, eq. 17)")
+    tolerance = Param(0.05, min=1e-4, max=10.0,
+                      doc="density solve: stop when the mean compression is below this (% of rho0)")
+    min_iterations = Param(2, min=1, max=1000, doc="density solve: at least this many iterations")
+    max_iterations = Param(100, min=1, max=10000,
+                           doc="density solve: at most this many iterations (beyond: 'not converged' in the stats)")
+
+    def __init__(self, name=None, enabled=True, **params):
+        super().__init__(name, enabled, **params)
+        self.uniforms = Uniforms(U_SIZE)
+        self.ws = Workspace()
+        self._stats: dict = {}
+        self._slots_now = None
+        self.unconverged = 0      # substeps whose solve stopped at max_iterations
+
+    def on_attach(self) -> None:
+        if self.min_iterations > self.max_iterations:
+            raise ParamError(f"{self.param_prefix}.min_iterations={self.min_iterations} exceeds "
+                             f"max_iterations={self.max_iterations}")
+
+    def length_scale(self):
+        """The fluid's lattice spacing: with the stage's CFL number no agent moves more than
+        ``sim.cfl`` spacings in a step."""
+        if self.swarm is None or self.swarm.n == 0:
+            return 0.5 * self.smoothing
+        return fluid_spacing(self)
+
+    def dt_limit(self, vmax: float, amax: float) -> float:
+        nu = self.viscosity / self.rest_density
+        return 0.125 * self.smoothing ** 2 / nu if nu > 0 else math.inf   # explicit eq. 11 (Morris et al.)
+
+    def _write_uniforms(self) -> None:
+        u = self.uniforms
+        u.set(0, coefficient_values(self.smoothing))
+        u.set(U_RHO0, [self.rest_density, 0.0, 0.0, 0.0, 0.0, self.viscosity, 1.0])
+        u.set(U_XSPH, [self.xsph])
+        s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
+        key = (round(s, 12), round(self.smoothing, 12))
+        if key != getattr(self, "_ckey", None):
+            self._cubic = cubic_values(self.smoothing, cubic_lattice_scale(s, self.smoothing))
+            self._ckey = key
+        u.set(U_CUBIC, self._cubic)
+        self.write_solver_uniforms(u)
+
+    def write_solver_uniforms(self, u: Uniforms) -> None:
+        """The solver's own values at U_SOLVER and after."""
+
+    def _boundaries(self, dt: float):
+        """Let the boundary methods build what they need (mirrors of this step...) and fill the slots."""
+        bs = self.boundaries
+        for b in bs:
+            b.prepare(self, dt)
+        self._write_uniforms()
+        sl = boundary_slots(self, bs, dt)
+        self._slots_now = (*sl["bp"], *sl["mp"], *sl["ww"], *sl["mp_source"])
+        return self._slots_now
+
+    def _check_iterations(self) -> None:
+        if self.min_iterations > self.max_iterations:
+            raise ParamError(f"{self.param_prefix}.min_iterations={self.min_iterations} exceeds "
+                             f"max_iterations={self.max_iterations}")
+
+    def compression(self) -> tuple[float, float]:
+        """(mean, max) of rho/rho0 - 1 over the agents above rest density, now."""
+        s = self.swarm
+        if s is None or s.n == 0:
+            return 0.0, 0.0
+        tot, cnt, mx = compression(s.f1, s.n, self.rest_density, self.ws.stats, backend.serial(s.n))
+        return (tot / cnt if cnt > 0 else 0.0), mx
+
+    def solver_stats(self) -> dict:
+        return dict(self._stats)
+
+    def kernel_np(self, r):
+        """The solver's kernel W(r) in numpy (the cubic spline, lattice-scaled), for calibrations."""
+        s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
+        return cubic_lattice_scale(s, self.smoothing) * cubic_np(r, self.smoothing)
