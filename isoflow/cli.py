@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     _traceback_flag(sub.add_parser("shaders", help="list the particle shaders"))
 
+    from .sweep import add_parser as add_sweep_parser
+    add_sweep_parser(sub)
+
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
@@ -236,6 +239,9 @@ def _dispatch(args, ap) -> int:
         for name, desc in shading.shader_descriptions().items():
             print(f"{name:16s} {desc}")
         return 0
+    if v == "sweep":
+        from . import sweep
+        return sweep.main(args)
     if v == "bench":
         from . import bench
         return bench.main(args)
