@@ -266,6 +266,11 @@ def plan(sw: Sweep) -> list[Run]:
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
         raise PresetError(f"--grid: the key {dup!r} has two axes; give its values in one list")
+    for a in sw.axes:
+        seen = [repr(v) for v in a.values]
+        dup = next((v for v, r in zip(a.values, seen) if seen.count(r) > 1), None)
+        if dup is not None:
+            raise PresetError(f"{a.source}: {a.key} lists the value {_fmt(dup)} twice")
     combos = list(itertools.product(*[a.values for a in sw.axes])) if sw.axes else [()]
     runs: list[Run] = []
     ids: set[str] = set()
@@ -505,8 +510,10 @@ class LocalExecutor:
         ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
                                     initializer=_worker_init, initargs=(self.arch, threads))
         futs = {ex.submit(_pool_execute, t, str(out_dir)): t for t in tasks}
+        seen = set()
         try:
             for f in cf.as_completed(futs):
+                seen.add(f)
                 done(futs[f], _result(f, futs[f]))
             ex.shutdown()
             return True
@@ -520,7 +527,7 @@ class LocalExecutor:
                 except (OSError, AttributeError):
                     pass
             try:
-                for f in cf.as_completed([f for f in futs if not f.cancelled()], timeout=60):
+                for f in cf.as_completed([f for f in futs if not f.cancelled() and f not in seen], timeout=60):
                     row = _result(f, futs[f])
                     if row["status"] != "interrupted":
                         done(futs[f], row)
@@ -552,7 +559,9 @@ def import_ray():
 
 def _ray_task(task: dict, out_dir: str | None) -> dict:
     """In a Ray worker: render into ``out_dir`` (shared) or a temporary folder whose files come
-    back as bytes (``row["files"]``: relative path -> bytes)."""
+    back as bytes (``row["files"]``: relative path -> bytes). Taichi gets one CPU thread per task
+    (the task asks Ray for one CPU) unless TI_CPU_MAX_NUM_THREADS says otherwise."""
+    os.environ.setdefault("TI_CPU_MAX_NUM_THREADS", "1")
     if out_dir is not None:
         return execute(task, out_dir)
     with tempfile.TemporaryDirectory(prefix="isoflow-sweep-") as tmp:
