@@ -16,7 +16,13 @@ Parts (``--only``):
 * ``memory``   RSS growth of a long render of 10k particles;
 * ``flock``    a 100k-agent flock, steps per second;
 * ``tap``      a 50k-particle tap filling the jar, steps per second;
-* ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache.
+* ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache;
+* ``sweep``    ``isoflow sweep``: 8 short two-drops runs serially (this process) vs ``--jobs 2``
+               local processes, and on a local Ray (2 CPUs) when Ray is installed: seconds,
+               and each executor's overhead per run (slot time not spent rendering).
+
+``--json``: the tables go to stderr and the parts' figures (those that return them) to
+stdout as one JSON object.
 """
 from __future__ import annotations
 
@@ -30,7 +36,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "bench" / "splishsplash_dambreak.sh"
-PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup")
+PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep")
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
@@ -301,24 +307,106 @@ def part_startup(args) -> None:
     print()
 
 
+def part_sweep(args) -> dict:
+    """8 runs of two_drops (stiffness x viscosity, 160x120, raster, 120 frames; 10 with --quick)
+    through each executor, each into a fresh folder. ``runs s``: the executor's time for the 8;
+    ``overhead ms/run``: (runs s x slots - the runs' own wall times) / 8, the time a slot spends
+    starting processes or Ray workers, initialising Taichi, compiling and moving results."""
+    import tempfile
+
+    from . import sweep as swp
+    frames = 10 if args.quick else 120
+
+    class Timed:
+        def __init__(self, ex, slots):
+            self.ex, self.slots, self.secs = ex, slots, 0.0
+
+        def describe(self, n):
+            return self.ex.describe(n)
+
+        def map(self, tasks, out_dir, done):
+            t = time.perf_counter()
+            try:
+                return self.ex.map(tasks, out_dir, done)
+            finally:
+                self.secs = time.perf_counter() - t
+
+    def one(label, ex, slots, tmp):
+        sw = swp.Sweep(sketch="two_drops", axes=[swp.parse_grid("stiffness=2,0.2,0.02,0.002"),
+                                                 swp.parse_grid("viscosity=0.3,1")],
+                       overrides={"render.width": 160, "render.height": 120, "render.frames": frames,
+                                  "render.backend": "raster"}, output=Path(tmp) / label.replace(" ", "_"))
+        timed = Timed(ex, slots)
+        t = time.perf_counter()
+        res = swp.run_sweep(sw, timed, log=None)
+        total = time.perf_counter() - t
+        own = sum(float(r.row.get("wall_s", 0.0)) for r in res.runs)
+        n = len(res.runs)
+        return {"executor": label, "runs": n, "done": len(res.done), "frames": frames, "sweep_s": round(total, 2),
+                "runs_s": round(timed.secs, 2), "run_wall_sum_s": round(own, 2),
+                "overhead_ms_per_run": round(1e3 * (timed.secs * slots - own) / n, 1)}
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        rows.append(one("serial", swp.LocalExecutor(1), 1, tmp))
+        rows.append(one("jobs 2", swp.LocalExecutor(2), 2, tmp))
+        ray_note = ""
+        try:
+            import ray
+        except ImportError:
+            ray = None
+            ray_note = "ray not installed (pip install 'isoflow[cluster]')"
+        if ray is not None:
+            t = time.perf_counter()
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            start = time.perf_counter() - t
+            try:
+                cold = one("ray (cold workers)", swp.RayExecutor(), 2, tmp)
+                cold["ray_init_s"] = round(start, 2)
+                rows.append(cold)
+                rows.append(one("ray (warm workers)", swp.RayExecutor(), 2, tmp))
+            finally:
+                ray.shutdown()
+    base = rows[0]["runs_s"]
+    for r in rows:
+        r["speed-up"] = f"{base / r['runs_s']:.2f}x" if r["runs_s"] else ""
+    cols = ["executor", "runs", "done", "sweep_s", "runs_s", "run_wall_sum_s", "overhead_ms_per_run", "speed-up"]
+    print(_table([{c: r.get(c, "") for c in cols} for r in rows], cols))
+    if ray_note:
+        print(f"  ({ray_note})")
+    elif len(rows) > 2:
+        print(f"  (ray.init: {rows[2]['ray_init_s']:.1f} s, not counted above)")
+    print()
+    return {"rows": rows, "note": ray_note}
+
+
 def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
     parts = [p.strip() for o in (args.only or []) for p in o.split(",") if p.strip()]   # --only a,b --only c
-    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup"]
+    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep"]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         from .errors import IsoflowError
         raise IsoflowError(f"bench --only {', '.join(bad)}: unknown; valid: {', '.join(PARTS)}")
+    import contextlib
+    import json
     import platform
-    print(f"isoflow bench on {platform.node()}: {os.cpu_count()} cpus, arch={backend.arch_name()}, "
-          f"python {platform.python_version()}")
-    print()
-    for p in parts:
-        fn = globals().get(f"part_{p}")
-        if fn is None:
-            print(f"[{p}] not available yet\n")
-            continue
-        print(f"[{p}]", flush=True)
-        fn(args)
+    want_json = getattr(args, "json", False)
+    figures: dict = {}
+    with contextlib.redirect_stdout(sys.stderr) if want_json else contextlib.nullcontext():
+        print(f"isoflow bench on {platform.node()}: {os.cpu_count()} cpus, arch={backend.arch_name()}, "
+              f"python {platform.python_version()}")
+        print()
+        for p in parts:
+            fn = globals().get(f"part_{p}")
+            if fn is None:
+                print(f"[{p}] not available yet\n")
+                continue
+            print(f"[{p}]", flush=True)
+            got = fn(args)
+            if got is not None:
+                figures[p] = got
+    if want_json:
+        print(json.dumps({"cpus": os.cpu_count(), "arch": backend.arch_name(), "parts": figures}, indent=1))
     return 0

@@ -92,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
-                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling")
+                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling, sweep")
+    b.add_argument("--json", action="store_true", help="tables to stderr, the parts' figures to stdout as JSON")
     b.add_argument("--quick", action="store_true", help="smaller sizes and fewer steps")
     b.add_argument("--reference", action="store_true",
                    help="also run ../shared/bench/splishsplash_dambreak.sh for the SPlisHSPlasH ratio")

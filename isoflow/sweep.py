@@ -562,6 +562,21 @@ def _ray_task(task: dict, out_dir: str | None) -> dict:
     back as bytes (``row["files"]``: relative path -> bytes). Taichi gets one CPU thread per task
     (the task asks Ray for one CPU) unless TI_CPU_MAX_NUM_THREADS says otherwise."""
     os.environ.setdefault("TI_CPU_MAX_NUM_THREADS", "1")
+    shipped = task.pop("files_in", None) or {}
+    missing = [k for k in ("sketch", "preset") if task.get(k) and not Path(task[k]).is_file()]
+    if missing:       # a node that does not see the driver's files: use the copies sent along
+        with tempfile.TemporaryDirectory(prefix="isoflow-sweep-src-") as src:
+            task = dict(task)
+            for k in missing:
+                if k not in shipped:
+                    return {"status": "failed", "wall_s": 0.0, "frames": 0, "output": "", "frame_file": "",
+                            "error": f"{task[k]}: not found on this Ray node and not sent with the task",
+                            "note": "", "files": {}}
+                p = Path(src) / k / Path(task[k]).name
+                p.parent.mkdir(parents=True, exist_ok=True)
+                p.write_bytes(shipped[k])
+                task[k] = str(p)
+            return _ray_task(task, out_dir)
     if out_dir is not None:
         return execute(task, out_dir)
     with tempfile.TemporaryDirectory(prefix="isoflow-sweep-") as tmp:
@@ -591,18 +606,20 @@ class RayExecutor:
     def start(self):
         ray = self.ray
         if not ray.is_initialized():
-            kw: dict = {"include_dashboard": False, "log_to_driver": True}
+            kw: dict = {"include_dashboard": False}
             if self.address:
                 kw["address"] = self.address
-            elif self.jobs:
-                kw["num_cpus"] = int(self.jobs)
+            else:            # a local Ray: the workers' start-up chatter stays in Ray's logs
+                kw["log_to_driver"] = False
+                if self.jobs:
+                    kw["num_cpus"] = int(self.jobs)
             ray.init(**kw)
         return ray.remote(num_cpus=1)(_ray_task)
 
     def map(self, tasks: list[dict], out_dir: Path, done: Callable[[dict, dict], None]) -> bool:
         ray = self.ray
         remote = self.start()
-        refs = {remote.remote(t, str(out_dir) if self.shared else None): t for t in tasks}
+        refs = {remote.remote(_with_files(t), str(out_dir) if self.shared else None): t for t in tasks}
         pending = list(refs)
         try:
             while pending:
@@ -636,6 +653,18 @@ class RayExecutor:
             tmp.write_bytes(data)
             os.replace(tmp, p)
         return row
+
+
+def _with_files(task: dict) -> dict:
+    """The task with its sketch and preset files' bytes, for nodes that do not see them."""
+    files = {}
+    for k in ("sketch", "preset"):
+        if task.get(k):
+            try:
+                files[k] = Path(task[k]).read_bytes()
+            except OSError:
+                pass
+    return {**task, "files_in": files}
 
 
 def _first_line(e) -> str:

@@ -184,6 +184,20 @@ def test_ray_executor_gives_the_same_index_and_images(local, sketch, ray_local, 
     assert res.grid is None and not (tmp_path / "shared" / "grid.mp4").exists()
 
 
+def test_ray_task_uses_the_files_sent_along_where_the_node_lacks_them(sketch, tmp_path):
+    """A Ray node that does not see the driver's sketch file renders the copy sent with the task."""
+    sw = swp.Sweep(sketch=str(sketch), overrides={"render.width": 160, "render.height": 120}, still=1,
+                   output=tmp_path / "o")
+    task = swp._with_files(swp.plan(sw)[0].task)
+    row = swp._ray_task({**task, "sketch": str(tmp_path / "elsewhere" / "dots.py")}, None)
+    assert row["status"] == "done" and row["output"] == "runs/seed-0.png"
+    assert sorted(row["files"]) == ["frames/seed-0.png", "runs/seed-0.png"]
+    img = iio.imread(row["files"]["runs/seed-0.png"])
+    assert img.shape == (120, 160, 3) and img.std() > 3
+    row = swp._ray_task({**task, "sketch": str(tmp_path / "elsewhere" / "dots.py"), "files_in": {}}, None)
+    assert row["status"] == "failed" and "not found on this Ray node" in row["error"]
+
+
 def test_ray_missing_says_how_to_install(monkeypatch, capsys, sketch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)
     rc = main(["sweep", str(sketch), "--ray", "-o", str(tmp_path / "x")])
@@ -258,7 +272,11 @@ def test_ctrl_c_stops_local_processes_cleanly(sketch, tmp_path):
     try:
         t0 = time.time()
         while time.time() - t0 < 120:                       # the slow run is rendering, the quick one done
-            if marker.exists() and (out / "runs" / "slow-0_seed-0.mp4").exists():
+            try:
+                quick = json.loads((out / "index.json").read_text())["runs"][0]["status"]
+            except (OSError, ValueError, KeyError, IndexError):
+                quick = None
+            if marker.exists() and quick == "done":
                 break
             time.sleep(0.2)
         assert marker.exists()
