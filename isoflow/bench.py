@@ -311,7 +311,9 @@ def part_sweep(args) -> dict:
     """8 runs of two_drops (stiffness x viscosity, 160x120, raster, 120 frames; 10 with --quick)
     through each executor, each into a fresh folder. ``runs s``: the executor's time for the 8;
     ``overhead ms/run``: (runs s x slots - the runs' own wall times) / 8, the time a slot spends
-    starting processes or Ray workers, initialising Taichi, compiling and moving results."""
+    starting processes or Ray workers, initialising Taichi, compiling and moving results.
+    ``--repeat`` alternating rounds, medians; Ray's first round starts its workers (cold), the
+    later ones reuse them (warm)."""
     import tempfile
 
     from . import sweep as swp
@@ -346,38 +348,52 @@ def part_sweep(args) -> dict:
                 "runs_s": round(timed.secs, 2), "run_wall_sum_s": round(own, 2),
                 "overhead_ms_per_run": round(1e3 * (timed.secs * slots - own) / n, 1)}
 
-    rows = []
+    repeat = 1 if args.quick else max(1, getattr(args, "repeat", 3) or 1)
+    got: dict = {}
+    ray_note, ray_init = "", None
+    try:
+        import ray
+    except ImportError:
+        ray = None
+        ray_note = "ray not installed (pip install 'isoflow[cluster]')"
     with tempfile.TemporaryDirectory() as tmp:
-        rows.append(one("serial", swp.LocalExecutor(1), 1, tmp))
-        rows.append(one("jobs 2", swp.LocalExecutor(2), 2, tmp))
-        ray_note = ""
         try:
-            import ray
-        except ImportError:
-            ray = None
-            ray_note = "ray not installed (pip install 'isoflow[cluster]')"
-        if ray is not None:
-            t = time.perf_counter()
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-            start = time.perf_counter() - t
-            try:
-                cold = one("ray (cold workers)", swp.RayExecutor(), 2, tmp)
-                cold["ray_init_s"] = round(start, 2)
-                rows.append(cold)
-                rows.append(one("ray (warm workers)", swp.RayExecutor(), 2, tmp))
-            finally:
+            for i in range(repeat + (1 if ray is not None and repeat == 1 else 0)):
+                # alternating rounds: this VM's speed drifts, each executor sees the same drift
+                for label, ex, slots in (("serial", lambda: swp.LocalExecutor(1), 1),
+                                         ("jobs 2", lambda: swp.LocalExecutor(2), 2)):
+                    if i < repeat:
+                        got.setdefault(label, []).append(one(label, ex(), slots, f"{tmp}/{i}"))
+                if ray is not None:
+                    if ray_init is None:
+                        t = time.perf_counter()
+                        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+                        ray_init = time.perf_counter() - t
+                    label = "ray (cold workers)" if i == 0 else "ray (warm workers)"
+                    got.setdefault(label, []).append(one(label, swp.RayExecutor(), 2, f"{tmp}/{i}"))
+        finally:
+            if ray is not None and ray_init is not None:
                 ray.shutdown()
+    rows = []
+    for label, rounds in got.items():
+        row = dict(rounds[0])
+        for k in ("sweep_s", "runs_s", "run_wall_sum_s", "overhead_ms_per_run"):
+            row[k] = round(float(np.median([r[k] for r in rounds])), 2)
+        if len(rounds) > 1:
+            row["rounds (runs s)"] = " ".join(f"{r['runs_s']:.1f}" for r in rounds)
+        rows.append(row)
     base = rows[0]["runs_s"]
     for r in rows:
         r["speed-up"] = f"{base / r['runs_s']:.2f}x" if r["runs_s"] else ""
-    cols = ["executor", "runs", "done", "sweep_s", "runs_s", "run_wall_sum_s", "overhead_ms_per_run", "speed-up"]
+    cols = ["executor", "runs", "done", "sweep_s", "runs_s", "run_wall_sum_s", "overhead_ms_per_run", "speed-up",
+            "rounds (runs s)"]
     print(_table([{c: r.get(c, "") for c in cols} for r in rows], cols))
     if ray_note:
         print(f"  ({ray_note})")
-    elif len(rows) > 2:
-        print(f"  (ray.init: {rows[2]['ray_init_s']:.1f} s, not counted above)")
+    elif ray_init is not None:
+        print(f"  (ray.init: {ray_init:.1f} s, not counted above)")
     print()
-    return {"rows": rows, "note": ray_note}
+    return {"rows": rows, "ray_init_s": None if ray_init is None else round(ray_init, 2), "note": ray_note}
 
 
 def main(args) -> int:
