@@ -49,7 +49,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
 
 from .errors import IsoflowError, PresetError
 
@@ -969,7 +969,8 @@ def add_parser(sub) -> None:
     s.add_argument("--set", "-s", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="a value for every run (repeatable)")
     s.add_argument("-o", "--output", help="output folder (default renders/<sweep file> or renders/<sketch>_sweep)")
-    s.add_argument("--still", type=int, metavar="FRAME", help="render only frame FRAME of each run, as PNG")
+    s.add_argument("--still", type=int, metavar="FRAME",
+                   help="render only frame FRAME of each run, as PNG (simulated up to it, whatever the length)")
     s.add_argument("--contact-frame", type=int, metavar="FRAME",
                    help="the frame of each video shown on the contact sheet (default the last)")
     s.add_argument("--tile-limit", type=int, metavar="N", help=f"at most N runs in grid.mp4 (default {TILE_LIMIT})")
@@ -982,7 +983,8 @@ def add_parser(sub) -> None:
     s.add_argument("--arch", default=None, help="Taichi backend of every run: cpu (default), gpu, cuda, vulkan, ...")
     s.add_argument("--jobs", "-j", type=int, metavar="N", help="local processes (default: the number of cores)")
     s.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
-                   help="run on Ray: ADDRESS of a cluster (ray://host:10001, auto), or a local Ray without one")
+                   help="run on Ray: ADDRESS of a cluster (ray://host:10001, auto), or a local Ray without one "
+                        "(put it after the sketch)")
     s.add_argument("--shared-output", action="store_true",
                    help="with --ray: the workers write into the output folder themselves (they see it at the "
                         "same path); otherwise files come back as bytes")
