@@ -184,6 +184,22 @@ def test_ray_executor_gives_the_same_index_and_images(local, sketch, ray_local, 
     assert res.grid is None and not (tmp_path / "shared" / "grid.mp4").exists()
 
 
+def test_ray_ctrl_c_cancels_the_runs_in_flight(sketch, ray_local, tmp_path):
+    """Ctrl-C in the driver (here: raised by the first finished run's callback) cancels the rest."""
+    sw = swp.Sweep(sketch=str(sketch), axes=[swp.parse_grid("slow=0,1")], output=tmp_path / "rc",
+                   overrides={"render.width": 160, "render.height": 120, "render.frames": 30})
+    calls = []
+
+    def done(task, row):
+        calls.append((task["id"], row["status"]))
+        raise KeyboardInterrupt
+
+    assert swp.RayExecutor().map([r.task for r in swp.plan(sw)], tmp_path / "rc", done) is False
+    assert calls == [("slow-0_seed-0", "done")]
+    assert sorted(str(p.relative_to(tmp_path / "rc")) for p in (tmp_path / "rc").rglob("*.*")) == \
+        ["frames/slow-0_seed-0.png", "runs/slow-0_seed-0.mp4"]
+
+
 def test_ray_task_uses_the_files_sent_along_where_the_node_lacks_them(sketch, tmp_path):
     """A Ray node that does not see the driver's sketch file renders the copy sent with the task."""
     sw = swp.Sweep(sketch=str(sketch), overrides={"render.width": 160, "render.height": 120}, still=1,
