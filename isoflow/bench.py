@@ -16,7 +16,10 @@ Parts (``--only``):
 * ``memory``   RSS growth of a long render of 10k particles;
 * ``flock``    a 100k-agent flock, steps per second;
 * ``tap``      a 50k-particle tap filling the jar, steps per second;
-* ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache.
+* ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache;
+* ``osc``      OSC out: ms per frame to compute the default figures of a 100k-agent swarm and
+               send them as one bundle to a socket on 127.0.0.1 (target: at most 1 ms), and
+               OSC in: frames from a message sent to its being applied (target: 1).
 """
 from __future__ import annotations
 
@@ -30,7 +33,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "bench" / "splishsplash_dambreak.sh"
-PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup")
+PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "osc")
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
@@ -301,6 +304,19 @@ def part_startup(args) -> None:
     print()
 
 
+def part_osc(args) -> dict:
+    """OSC out per frame for a 100k-agent swarm (figures + bundle + send), OSC in latency in frames."""
+    from .io.bench import osc_bench
+    res = osc_bench(20_000 if args.quick else 100_000, frames=50 if args.quick else 200)
+    print(_table([{"agents": res["agents"], "figures": len(res["figures"]), "bundle bytes": res["bundle_bytes"],
+                   "ms/frame (median)": f"{res['ms_median']:.3f}", "ms/frame (max)": f"{res['ms_max']:.3f}",
+                   "osc in: frames to apply": res["in_frames"]}],
+                 ["agents", "figures", "bundle bytes", "ms/frame (median)", "ms/frame (max)",
+                  "osc in: frames to apply"]))
+    print()
+    return res
+
+
 def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
@@ -311,6 +327,7 @@ def main(args) -> int:
         from .errors import IsoflowError
         raise IsoflowError(f"bench --only {', '.join(bad)}: unknown; valid: {', '.join(PARTS)}")
     import platform
+    results: dict = {}
     print(f"isoflow bench on {platform.node()}: {os.cpu_count()} cpus, arch={backend.arch_name()}, "
           f"python {platform.python_version()}")
     print()
@@ -320,5 +337,11 @@ def main(args) -> int:
             print(f"[{p}] not available yet\n")
             continue
         print(f"[{p}]", flush=True)
-        fn(args)
+        res = fn(args)
+        if res is not None:
+            results[p] = res
+    if getattr(args, "json", None):
+        import json
+        Path(args.json).write_text(json.dumps(results, indent=1, default=str))
+        print(f"wrote {args.json}")
     return 0

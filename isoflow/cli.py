@@ -42,6 +42,15 @@ def _traceback_flag(p: argparse.ArgumentParser) -> None:
                    help="show Python tracebacks of errors")
 
 
+def _io_flags(p: argparse.ArgumentParser, audio: bool = False) -> None:
+    """OSC, MIDI and audio (isoflow.io); the preset's [osc], [midi], [audio] tables say more."""
+    p.add_argument("--osc-out", metavar="HOST:PORT", help="send each frame's figures as an OSC bundle")
+    p.add_argument("--osc-in", metavar="[HOST:]PORT", help="set parameters from OSC /isoflow/param/<key path>")
+    if audio:
+        p.add_argument("--audio", metavar="TRACK", help="drive the [audio] mappings from a track (wav, mp3, ...) "
+                                                        "and mux it into the video; the render lasts the track")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="isoflow", description="Swarms and SPH fluids: sketches, presets, video.",
                                  epilog=EPILOG)
@@ -61,11 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ggui: off-screen GGUI canvas; raster: no Vulkan needed; ggui-scene: GGUI's own 3D scene")
     r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    _io_flags(r, audio=True)
 
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
                        epilog=EPILOG)
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
+    _io_flags(w)
 
     _traceback_flag(sub.add_parser("sketches", help="list the sketches with their descriptions"))
     ps = sub.add_parser("presets", help="list the presets (of one sketch)")
@@ -89,13 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
-                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling")
+                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling, osc")
     b.add_argument("--quick", action="store_true", help="smaller sizes and fewer steps")
     b.add_argument("--reference", action="store_true",
                    help="also run ../shared/bench/splishsplash_dambreak.sh for the SPlisHSPlasH ratio")
     b.add_argument("--repeat", type=int, default=3, metavar="N",
                    help="sph and boundary parts: N alternating rounds (of isoflow and the reference, "
                         "of each boundary method); medians are printed (default 3; 1 with --quick)")
+    b.add_argument("--json", metavar="FILE", help="also write the figures of the parts that return them as JSON")
 
     sub.add_parser("doctor", help="check Taichi, Vulkan (GGUI), a display and ffmpeg")
     return ap
@@ -165,13 +177,22 @@ def _runner(args):
     return Runner(args.sketch, args.preset, args.sets, _overrides(args), seed=args.seed)
 
 
+def _io(run, args, realtime: bool):
+    from . import io
+    return io.attach(run, osc_out=args.osc_out, osc_in=args.osc_in, audio=getattr(args, "audio", None),
+                     realtime=realtime, track_length=getattr(args, "frames", None) is None
+                     and getattr(args, "seconds", None) is None)
+
+
 def _dispatch(args, ap) -> int:
     v = args.verb
     if v == "render":
         _init(args)
         from .output import render_to_file
         run = _runner(args)
-        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
+        with _io(run, args, realtime=False) as adapters:
+            res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
+                                 adapters=adapters)
         if res.interrupted:
             if res.path is None:
                 print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)
@@ -188,7 +209,9 @@ def _dispatch(args, ap) -> int:
         from .live import run_live
         from .render.window import check_display
         check_display()   # before building: say at once when no window can open
-        run_live(_runner(args))
+        run = _runner(args)
+        with _io(run, args, realtime=True):
+            run_live(run)
         return 0
     if v == "sketches":
         from .runner import available

@@ -113,6 +113,8 @@ class LiveSession:
             self._set_camera(window, sk.camera)
             window.on_reset, window.on_save_preset = self.reset, self.save_preset
         self.window = window
+        for h in runner.hooks:        # OSC/MIDI inputs (isoflow.io): setup()-only sketch params rebuild
+            h.rebuild = self.set_param
 
     # -- what the window shows ---------------------------------------------------------
     def title(self) -> str:
@@ -331,6 +333,8 @@ class LiveSession:
         if not w.running:
             return False
         r = self.runner
+        if r.poll_inputs():           # OSC, MIDI, audio (isoflow.io) changed a value: draw again
+            self.dirty, self.error = True, ""
         if self.shown and not self.error and w.take_step():
             try:
                 r.advance()

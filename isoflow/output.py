@@ -17,13 +17,15 @@ def default_output(runner) -> Path:
     return Path("renders") / f"{name}.mp4"
 
 
-def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None):
+def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None,
+                   adapters=None):
     """Render every frame of ``runner``'s sketch to ``output`` (default :func:`default_output`).
 
     Returns the :class:`~isoflow.render.RenderResult`. Ctrl-C (KeyboardInterrupt, also one
     raised by the sketch's draw()) stops early: the frames so far make a valid, shorter
     video (``interrupted=True``), or, before the first frame, nothing is written
     (``path=None``). Any other error leaves no output file and propagates.
+    ``adapters`` (:func:`isoflow.io.attach`) finish the output (the ``--audio`` track is muxed in).
     """
     from .render import render_frames
     sk = runner.sketch
@@ -40,4 +42,6 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
         print(f"note: {result.note}", file=sys.stderr)
     if result.path is None and not result.interrupted:
         raise RenderError(f"{out}: no frame was rendered, nothing written")
+    if adapters is not None and result.path is not None:
+        adapters.finish(result)
     return result

@@ -45,6 +45,8 @@ from .params import Param, close_names, did_you_mean
 
 META = ("sketch", "description")
 NAMESPACES = ("render", "camera", "sim", "shader")
+#: tables read by the adapters of :mod:`isoflow.io` (OSC, MIDI, audio), kept whole in ``Preset.io``
+IO_TABLES = ("osc", "midi", "audio")
 
 
 @dataclass
@@ -55,6 +57,7 @@ class Preset:
     sketch: str | None = None
     description: str = ""
     values: dict[str, Any] = field(default_factory=dict)
+    io: dict[str, Any] = field(default_factory=dict)     # the IO_TABLES, unflattened
 
     @property
     def name(self) -> str:
@@ -90,6 +93,7 @@ def load(path: str | os.PathLike) -> Preset:
         raise PresetError(f"{p}: cannot be read: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise PresetError(f"{p}: not a text file (TOML must be UTF-8)") from None
+    io = {k: data.pop(k) for k in IO_TABLES if isinstance(data.get(k), dict)}
     flat: dict[str, Any] = {}
     _flatten(data, "", flat, str(p))
     sketch = flat.pop("sketch", None)
@@ -98,7 +102,7 @@ def load(path: str | os.PathLike) -> Preset:
     desc = flat.pop("description", "")
     if not isinstance(desc, str):
         raise PresetError(f"{p}: description must be a string")
-    return Preset(p, sketch, desc, flat)
+    return Preset(p, sketch, desc, flat, io)
 
 
 def parse_sets(items: Iterable[str]) -> dict[str, str]:
@@ -216,6 +220,30 @@ def _apply_one(src: Source, key: str, target) -> None:
             return
         raise PresetError(f"{src.name}: {e}") from None
     src.used.add(key)
+
+
+def target(sketch, key: str, source: str):
+    """``(owner, name, Param)`` of key path ``key`` of a built sketch; an unknown key raises
+    :class:`PresetError` naming ``source`` and the closest valid keys."""
+    tg = {**targets(sketch, "before"), **targets(sketch, "after")}
+    if key not in tg:
+        raise PresetError(f"{source}: unknown key {key!r}; {did_you_mean(key, tg)}")
+    return tg[key]
+
+
+def check_value(sketch, key: str, value: Any, source: str, text: bool = False) -> Any:
+    """The value ``key`` would get from a preset (``text``: from ``--set``), validated, not set."""
+    owner, name, p = target(sketch, key, source)
+    try:
+        return p.parse(value, key) if text else p.validate(value, key)
+    except ParamError as e:
+        raise PresetError(f"{source}: {e}") from None
+
+
+def set_value(sketch, key: str, value: Any, source: str, text: bool = False) -> None:
+    """Validate and set one key path of a built sketch exactly as a preset value (``text``:
+    as ``--set`` text); a bad key or value raises :class:`PresetError` naming ``source``."""
+    _apply_one(Source(source, {key: value}, text=text), key, target(sketch, key, source))
 
 
 def check_known_early(sketch, sources: list[Source]) -> None:

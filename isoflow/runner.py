@@ -165,6 +165,9 @@ class Runner:
         #: every key's value after setup() and the sketch's defaults, before the preset and
         #: --set (what :meth:`snapshot` compares with)
         self.baseline: dict[str, Any] = {}
+        #: per-frame adapters (:mod:`isoflow.io`: OSC, MIDI, audio): ``poll(runner)`` applies their
+        #: pending input before each draw(), ``frame(runner, k)`` sends their output after it
+        self.hooks: list = []
         self.build()
 
     @property
@@ -234,11 +237,21 @@ class Runner:
         sk = self.sketch
         sk.frame = k
         sk.drawlist.clear()
+        self.poll_inputs()
         try:
             sk.draw(k)
         except Exception as e:
             raise _sketch_failure(e, self.sketch_path, f"draw({k})") from e
+        for h in self.hooks:
+            h.frame(self, k)
         return sk.drawlist
+
+    def poll_inputs(self) -> bool:
+        """Apply what the input adapters received since the last call; True if a value changed."""
+        changed = False
+        for h in self.hooks:
+            changed |= bool(h.poll(self))
+        return changed
 
     def advance(self) -> None:
         """Step the simulation by one frame of video time."""

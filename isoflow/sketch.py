@@ -65,6 +65,8 @@ class Sketch(Parametrized):
         self._boundaries: list = []
         self._shader_values: dict = {}
         self.directory = None   # the sketch file's folder (its own shaders/ are found there)
+        from .io import SketchOsc
+        self.osc = SketchOsc()  # self.osc.send(address, *values): into this frame's OSC bundle (isoflow.io)
 
     # -- parameters --------------------------------------------------------
     def _get_param(self, name: str) -> Any:
