@@ -115,6 +115,8 @@ class LiveSession:
         self.window = window
         for h in runner.hooks:        # OSC/MIDI inputs (isoflow.io): setup()-only sketch params rebuild
             h.rebuild = self.set_param
+        self.touched = None           # the key of the slider moved last (MIDI learn binds it)
+        window.on_learn = self.learn
 
     # -- what the window shows ---------------------------------------------------------
     def title(self) -> str:
@@ -163,8 +165,23 @@ class LiveSession:
 
     def _setter(self, key, owner, name, p, sketch_param: bool):
         def set_value(value):
+            self.touched = key
             self.set_param(key, value, _target=(owner, name, p, sketch_param))
         return set_value
+
+    def learn(self) -> str:
+        """MIDI learn (the ``m`` key): the next CC moved drives the slider moved last. Returns
+        what to show."""
+        midi = [h for h in self.runner.hooks if hasattr(h, "learn")]
+        if not midi:
+            msg = "MIDI learn needs a MIDI input: [midi] input = \"port name\" in the preset"
+        elif self.touched is None:
+            msg = "MIDI learn: move a slider first, then press m"
+        else:
+            midi[0].learn(self.touched)
+            msg = f"MIDI learn: move a control to bind it to {self.touched}"
+        self.info(msg)
+        return msg
 
     def control(self, key: str):
         """The window's control for ``key`` (tests and scripts)."""

@@ -92,11 +92,11 @@ def test_a_note_holds_a_bool_and_bad_values_change_nothing(tmp_path):
 def test_learn_binds_the_next_cc(run):
     said = []
     mi = MidiIn(log=said.append)
-    mi.learn("sim.speed")                         # sim.speed: 0 .. 1000
+    mi.learn("sim.speed")                         # sim.speed: 0 .. 1000, the slider 0 .. 4
     mi.feed(mido.Message("control_change", control=21, value=127, channel=1))
     mi.poll(run)
     assert said == ["midi learn: CC 21 (channel 1) -> sim.speed"]
-    assert run.sketch.stage.sim.speed == 1000.0
+    assert run.sketch.stage.sim.speed == 4.0
     mi.feed(mido.Message("control_change", control=21, value=0, channel=1))
     mi.poll(run)
     assert run.sketch.stage.sim.speed == 0.0
@@ -163,3 +163,26 @@ def test_virtual_ports_carry_messages_where_the_platform_has_them(run):
         for a in locals().get("ads", []):
             a.close()
         out.close()
+
+
+def test_live_window_learn_binds_the_next_cc_to_the_slider_moved_last(run):
+    from isoflow.live import LiveSession
+    from test_live import FakeWindow
+    said = []
+    mi = MidiIn(log=said.append)
+    run.hooks.append(mi)
+    ses = LiveSession(run, window_factory=FakeWindow, info=said.append)
+    ses.tick()
+    assert ses.learn() == "MIDI learn: move a slider first, then press m"
+    ses.control("birds.drag.linear").set(1.0)                 # the artist touches the slider
+    assert ses.window.on_learn() == "MIDI learn: move a control to bind it to birds.drag.linear"
+    mi.feed(mido.Message("control_change", control=74, value=127))
+    ses.tick()
+    drag = run.sketch.stage["birds"].behaviors["drag"]
+    assert drag.linear == 4.0                                  # the slider's range: 0 .. 4 x max(default, value)
+    mi.feed(mido.Message("control_change", control=74, value=0))
+    ses.tick()
+    assert drag.linear == 0.0 and "midi learn: CC 74 (channel 0) -> birds.drag.linear" in said
+    run.hooks.remove(mi)
+    ses2 = LiveSession(run, window_factory=FakeWindow, info=said.append)
+    assert ses2.learn().startswith("MIDI learn needs a MIDI input")

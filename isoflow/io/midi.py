@@ -25,8 +25,8 @@ waits. Outputs: after each frame the figure (:mod:`isoflow.io.figures`; a vector
 takes ``.x``, ``.y`` or ``.z``) is mapped from its ``range`` onto 0..127 and sent as a
 control change when it changed.
 
-Learn: :meth:`MidiIn.learn` binds the next CC moved to a key path (with the parameter's
-own min and max as the range); the live window's learn key is not wired yet.
+Learn: :meth:`MidiIn.learn` binds the next CC moved to a key path over the range its
+slider in the live window has; there, ``m`` binds the slider moved last.
 """
 from __future__ import annotations
 
@@ -110,7 +110,7 @@ class MidiIn(Adapter):
         self._q.put(msg)
 
     def learn(self, key: str) -> None:
-        """Bind the next control change received to ``key`` (range: the parameter's min and max)."""
+        """Bind the next control change received to ``key`` over its live-window slider's range."""
         self._learn = key
 
     def poll(self, runner) -> bool:
@@ -124,8 +124,9 @@ class MidiIn(Adapter):
 
     def _learned(self, runner, msg) -> None:
         key, self._learn = self._learn, None
+        from ..render.window import _soft_range
         owner, name, p = pr.target(runner.sketch, key, "midi learn")
-        rng = (p.min, p.max) if p.kind in ("int", "float") and p.min is not None and p.max is not None else None
+        rng = _soft_range(p, owner._values[name]) if p.kind in ("int", "float") else None
         self.cc[msg.control] = (msg.channel, Mapping(key, rng, (0.0, 127.0), where="midi learn").check(runner.sketch))
         self.log(f"midi learn: CC {msg.control} (channel {msg.channel}) -> {key}")
 

@@ -40,6 +40,7 @@ KEYMAP: dict[str, tuple[str, ...]] = {
     "step": (".", "n", "period"),
     "reset": ("r",),
     "save": ("p",),
+    "learn": ("m",),
     "zoom_in": ("=", "+", "Up", "up"),
     "zoom_out": ("-", "Down", "down"),
     "panel": ("h",),
@@ -48,7 +49,7 @@ KEYMAP: dict[str, tuple[str, ...]] = {
 _KEY_TO_ACTION = {k: a for a, keys in KEYMAP.items() for k in keys}
 
 HELP = ("left drag: orbit", "right / shift drag: pan", "= / -: zoom", "space: pause, . or n: step",
-        "r: reset, p: save preset", "h: hide panel, Esc: quit")
+        "r: reset, p: save preset", "m: MIDI learn (last slider)", "h: hide panel, Esc: quit")
 
 
 @dataclass
@@ -280,6 +281,8 @@ class LiveWindow:
                 elif a == "save" and self.on_save_preset:
                     where = self.on_save_preset()
                     self.message = f"saved {where}" if where else "preset saved"
+                elif a == "learn" and getattr(self, "on_learn", None):
+                    self.message = self.on_learn()
             except Exception as ex:  # show it, keep the window alive
                 self.message = f"{type(ex).__name__}: {ex}"
         x, y = win.get_cursor_pos()
