@@ -260,4 +260,7 @@ class Runner:
     def snapshot(self, description: str = "") -> dict:
         ref = self.name if self.sketch_path.parent in [d.resolve() for d in search_dirs("sketches")] \
             else str(self.sketch_path)
-        return pr.snapshot(self.sketch, ref, description, baseline=self.baseline)
+        data = pr.snapshot(self.sketch, ref, description, baseline=self.baseline)
+        if self.preset is not None:
+            data.update(self.preset.io)      # the [osc], [midi], [audio] tables, as the preset had them
+        return data

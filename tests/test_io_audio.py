@@ -124,3 +124,59 @@ def test_audio_into_a_failing_mux_leaves_nothing(tmp_path, monkeypatch):
         with pytest.raises(IsoflowError, match="muxing the track .*gone.wav failed, video removed"):
             render_to_file(run, tmp_path / "v.mp4", progress=False, adapters=ad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["birds.py", "burst.wav"]
+
+
+def test_run_loops_the_track_frame_by_frame(tmp_path):
+    sk = write_sketch(tmp_path)
+    wav = sine_burst(tmp_path / "burst.wav", seconds=0.4, t0=0.0, t1=0.2)      # 10 frames at 25 fps
+    pre = tmp_path / "p.toml"
+    pre.write_text(f'sketch = "{sk}"\n[audio]\nfile = "burst.wav"\nrms = {{ key = "drag", range = [0.0, 10.0] }}\n')
+    run = Runner(preset=str(pre))
+    with io.attach(run, realtime=True):
+        assert run.sketch.render.frame_count() == 4                               # run: the length is left alone
+        seen = []
+        for k in range(25):
+            run.draw(k)
+            seen.append(run.sketch.drag)
+    assert seen[:10] == seen[10:20] and seen[20:25] == seen[:5]
+    assert seen[2] == 10.0 and seen[7] == 0.0
+
+
+def test_live_input_through_sounddevice(tmp_path, monkeypatch):
+    try:
+        import sounddevice as sd
+    except (ImportError, OSError) as e:        # OSError: no PortAudio library
+        pytest.skip(f"sounddevice unavailable: {e}")
+    streams = []
+
+    class FakeStream:
+        def __init__(self, device=None, channels=1, samplerate=SR, callback=None):
+            self.device, self.callback, self.running = device, callback, False
+            streams.append(self)
+
+        def start(self):
+            self.running = True
+
+        def stop(self):
+            self.running = False
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(sd, "InputStream", FakeStream)
+    sk = write_sketch(tmp_path)
+    pre = tmp_path / "p.toml"
+    pre.write_text(f'sketch = "{sk}"\n[audio]\ndevice = true\nmid = {{ key = "drag", range = [0.0, 10.0] }}\n')
+    run = Runner(preset=str(pre))
+    with io.attach(run, realtime=True) as ad:
+        (st,) = streams
+        assert st.running and st.device is None
+        t = np.arange(4096) / SR
+        st.callback(np.sin(2 * np.pi * 440 * t)[:, None].astype(np.float32), 4096, None, None)   # 440 Hz: mid
+        run.draw(0)
+        assert run.sketch.drag == pytest.approx(10.0)        # the loudest so far: the top of the range
+        st.callback(np.zeros((4096, 1), np.float32), 4096, None, None)
+        run.draw(1)
+        assert run.sketch.drag == 0.0
+        assert set(run.sketch.audio) >= {"rms", "onset", "bass", "mid", "high", "band0"}
+    assert not st.running

@@ -280,3 +280,17 @@ def test_live_window_applies_osc_in_even_when_paused_and_rebuilds_for_setup_para
         assert inp.report.problems == []
     finally:
         inp.close()
+
+
+def test_a_saved_preset_keeps_the_io_tables(tmp_path):
+    from isoflow import presets as pr
+    sk = write_sketch(tmp_path)
+    pre = tmp_path / "p.toml"
+    pre.write_text(f'sketch = "{sk}"\ndrag = 2.0\n[osc.out]\ntarget = "127.0.0.1:57120"\n'
+                   f'[osc.in]\nport = 9000\n"/f" = {{ key = "drag", range = [0.0, 4.0] }}\n')
+    loaded = pr.load(pre)
+    assert loaded.values == {"drag": 2.0}
+    assert loaded.io == {"osc": {"out": {"target": "127.0.0.1:57120"},
+                                 "in": {"port": 9000, "/f": {"key": "drag", "range": [0.0, 4.0]}}}}
+    out = pr.save(Runner(preset=str(pre)).snapshot(), tmp_path / "saved.toml")
+    assert pr.load(out).io == loaded.io and pr.load(out).values["drag"] == 2.0
