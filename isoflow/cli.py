@@ -42,13 +42,12 @@ def _traceback_flag(p: argparse.ArgumentParser) -> None:
                    help="show Python tracebacks of errors")
 
 
-def _io_flags(p: argparse.ArgumentParser, audio: bool = False) -> None:
+def _io_flags(p: argparse.ArgumentParser, render: bool) -> None:
     """OSC, MIDI and audio (isoflow.io); the preset's [osc], [midi], [audio] tables say more."""
     p.add_argument("--osc-out", metavar="HOST:PORT", help="send each frame's figures as an OSC bundle")
     p.add_argument("--osc-in", metavar="[HOST:]PORT", help="set parameters from OSC /isoflow/param/<key path>")
-    if audio:
-        p.add_argument("--audio", metavar="TRACK", help="drive the [audio] mappings from a track (wav, mp3, ...) "
-                                                        "and mux it into the video; the render lasts the track")
+    p.add_argument("--audio", metavar="TRACK", help="drive the [audio] mappings from a track (wav, mp3, ...): "
+                   + ("the render lasts the track, and an MP4 carries it" if render else "played in a loop"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,13 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ggui: off-screen GGUI canvas; raster: no Vulkan needed; ggui-scene: GGUI's own 3D scene")
     r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
-    _io_flags(r, audio=True)
+    _io_flags(r, render=True)
 
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
                        epilog=EPILOG)
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
-    _io_flags(w)
+    _io_flags(w, render=False)
 
     _traceback_flag(sub.add_parser("sketches", help="list the sketches with their descriptions"))
     ps = sub.add_parser("presets", help="list the presets (of one sketch)")

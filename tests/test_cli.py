@@ -134,7 +134,7 @@ def test_every_verb_has_help_text():
     (["preset"], 2, "isoflow: error: preset: give an action (save)"),
     (["bench", "--only", "sph,nosuch", "--only", "tapp"], 1,
      "isoflow: error: bench --only nosuch, tapp: unknown; valid: sph, boundary, scaling, render, memory, "
-     "flock, tap, startup"),
+     "flock, tap, startup, osc"),
 ])
 def test_errors_end_with_a_one_line_cause(capsys, tmp_path, args, rc, last):
     got, out, err = run_main(capsys, *args, *(["-o", str(tmp_path / "x.mp4")] if args[:1] == ["render"] else []))

@@ -167,7 +167,8 @@ class LiveInput:
             self.stream = sd.InputStream(device=dev, channels=1, samplerate=SR, callback=self._cb)
             self.stream.start()
         except Exception as e:
-            raise IsoflowError(f"{what}: cannot open the audio input {device!r}: {e}") from None
+            which = "the default audio input" if device is True else f"the audio input {device!r}"
+            raise IsoflowError(f"{what}: cannot open {which}: {e}") from None
 
     def _cb(self, indata, frames, time_info, status):
         x = np.asarray(indata[:, 0], np.float32)
