@@ -145,8 +145,8 @@ def test_osc_in_bad_messages_change_nothing_and_are_reported_once(tmp_path):
     try:
         before = dict(run.sketch.stage["birds"].behaviors["drag"]._values), run.sketch.stage.sim.speed
         c = SimpleUDPClient("127.0.0.1", inp.port)
-        for _ in range(3):
-            c.send_message("/isoflow/param/birds.drag.linear", 1e9)            # out of range
+        for v in (1e9, 2e9, 1e9):
+            c.send_message("/isoflow/param/birds.drag.linear", v)              # out of range
         c.send_message("/isoflow/param/birds.drag.linaer", 1.0)                # unknown key
         c.send_message("/isoflow/param/sim.speed", True)                       # wrong type
         c.send_message("/isoflow/param/birds.gravity.g", [1.0, 2.0])           # wrong length
@@ -160,7 +160,7 @@ def test_osc_in_bad_messages_change_nothing_and_are_reported_once(tmp_path):
         after = dict(run.sketch.stage["birds"].behaviors["drag"]._values), run.sketch.stage.sim.speed
         assert after == before and run.live == {}
         assert len(inp.report.problems) == 11
-        assert len(said) == 9                                  # the three equal ones said once
+        assert len(said) == 9                                  # the three out-of-range ones said once
         text = "\n".join(said)
         assert "birds.drag.linear = 1e+09: is above the maximum; expected a number in [0, 1e+06]" in text
         assert "unknown key 'birds.drag.linaer'; did you mean 'birds.drag.linear'" in text

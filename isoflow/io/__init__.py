@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 import socket
 import sys
 from typing import Any, Callable
@@ -40,12 +41,16 @@ from ..errors import IsoflowError, ParamError, PresetError
 FIXED = ("render.width", "render.height", "render.fps", "render.frames", "render.seconds", "render.backend")
 
 
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
 def _stderr(msg: str) -> None:
     print(f"isoflow: {msg}", file=sys.stderr, flush=True)
 
 
 class Reporter:
-    """Says each distinct problem once (a fader sending 100 bad values a second is one line)."""
+    """Says each kind of problem once: messages that differ only in their numbers count as one
+    (a fader sending 100 out-of-range values a second is one line)."""
 
     def __init__(self, log: Callable[[str], None] = _stderr):
         self.log = log
@@ -54,8 +59,9 @@ class Reporter:
 
     def __call__(self, msg: str) -> None:
         self.problems.append(msg)
-        if msg not in self.seen:
-            self.seen.add(msg)
+        kind = _NUMBER.sub("#", msg)
+        if kind not in self.seen:
+            self.seen.add(kind)
             self.log(f"{msg} (ignored; said once)")
 
 
