@@ -294,3 +294,35 @@ def test_a_saved_preset_keeps_the_io_tables(tmp_path):
                                  "in": {"port": 9000, "/f": {"key": "drag", "range": [0.0, 4.0]}}}}
     out = pr.save(Runner(preset=str(pre)).snapshot(), tmp_path / "saved.toml")
     assert pr.load(out).io == loaded.io and pr.load(out).values["drag"] == 2.0
+
+
+WALL_SKETCH = '''
+from isoflow import Sketch
+from isoflow.behaviors.boundary import Box
+
+
+class Walls(Sketch):
+    """Three agents in a box (new wall contacts)."""
+
+    def setup(self):
+        self.container(Box(size=(2.0, 2.0, 2.0), center=(0.0, 0.0, 0.0)))
+        s = self.swarm("dots", capacity=3, space=None)
+        s.add_points([[0.995, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])
+'''
+
+
+def test_new_wall_contacts(tmp_path):
+    from isoflow.io.figures import SwarmFigures
+    run = Runner(str(write_sketch(tmp_path, WALL_SKETCH, "walls.py")))
+    sk = run.sketch
+    s = sk.stage["dots"]
+    f = SwarmFigures(s, sk.boundaries(), contact=0.02)
+    assert f.compute(["contacts", "count"]) == {"contacts": (1,), "count": (3,)}
+    s.set("pos", [[0.995, 0.0, 0.0], [0.0, -0.99, 0.0], [0.0, 0.5, 0.0]])
+    assert f.compute(["contacts"]) == {"contacts": (1,)}       # the second one came to the floor
+    assert f.compute(["contacts"]) == {"contacts": (0,)}       # nobody new
+    s.set("pos", [[0.5, 0.0, 0.0], [0.0, -0.99, 0.0], [0.0, 0.5, 0.0]])
+    f.compute(["contacts"])
+    s.set("pos", [[0.995, 0.0, 0.0], [0.0, -0.99, 0.0], [0.0, 0.5, 0.0]])
+    assert f.compute(["contacts"]) == {"contacts": (1,)}       # left and came back: new again
+    assert SwarmFigures(s).compute(["contacts"]) == {"contacts": (0,)}   # no walls: none

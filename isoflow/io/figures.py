@@ -12,6 +12,9 @@ figure             values  what
 ``density``        1       mean density (fluids)
 ``pressure``       1       mean pressure (fluids)
 ``births``         1 int   agents created since the previous frame (emitters, add_points)
+``contacts``       1 int   agents that came within ``contact`` of a container or collider wall
+                           since the previous frame (not sent by default: it reads every
+                           agent's position and id back and evaluates the distance field)
 ``positions``      3 N     positions of a sample of N agents (``sample = N``): the N
                            alive agents with the smallest ids (the oldest), in id order
 ``velocities``     3 N     their velocities
@@ -33,7 +36,7 @@ from ..launch import cached
 from ..swarm import DENSITY, MASS, POS, PRESSURE, VEL, ND1, ND3
 
 FIGURES = ("count", "centroid", "spread", "mean_speed", "max_speed", "kinetic_energy", "density",
-           "pressure", "births", "positions", "velocities")
+           "pressure", "births", "contacts", "positions", "velocities")
 #: what is sent when a preset names no figures (density and pressure only for fluids)
 DEFAULT = ("count", "centroid", "spread", "mean_speed", "max_speed", "kinetic_energy", "births")
 FLUID_DEFAULT = ("density", "pressure")
@@ -78,8 +81,11 @@ def _block_sums(f3: ND3, f1: ND1, n: ti.i32, cx: ti.f32, cy: ti.f32, cz: ti.f32,
 class SwarmFigures:
     """Computes the figures of one swarm, frame after frame."""
 
-    def __init__(self, swarm):
+    def __init__(self, swarm, boundaries=None, contact: float | None = None):
         self.swarm = swarm
+        self.boundaries = boundaries if boundaries is not None and len(boundaries) else None
+        self.contact = contact
+        self._touching = np.zeros(0, np.int64)
         self._out = None
         self._center = (0.0, 0.0, 0.0)
         self._ids = swarm._next_id
@@ -96,7 +102,7 @@ class SwarmFigures:
         res: dict[str, tuple] = {}
         births = s._next_id - self._ids
         self._ids = s._next_id
-        need_sums = any(f not in ("count", "births") + SAMPLED for f in names)
+        need_sums = any(f not in ("count", "births", "contacts") + SAMPLED for f in names)
         if need_sums and n > 0:
             nblk = (n + REDUCE_BLOCK - 1) // REDUCE_BLOCK
             out = self._buffer(nblk)
@@ -121,11 +127,33 @@ class SwarmFigures:
                 res[f] = (int(n),)
             elif f == "births":
                 res[f] = (int(births),)
+            elif f == "contacts":
+                res[f] = (self.new_contacts(),)
             elif f in SAMPLED:
                 continue
             else:
                 res[f] = tuple(float(x) for x in sums[f])
         return res
+
+    def contact_distance(self) -> float:
+        """``contact``, else the agents' median drawn radius (size), else 0.01 units."""
+        if self.contact is not None:
+            return float(self.contact)
+        size = self.swarm.get("size") if self.swarm.n else np.zeros(0)
+        size = size[size > 0]
+        return float(np.median(size)) if len(size) else 0.01
+
+    def new_contacts(self) -> int:
+        """Agents within the contact distance of a wall now that were not at the previous call."""
+        s = self.swarm
+        if self.boundaries is None or s.n == 0:
+            self._touching = np.zeros(0, np.int64)
+            return 0
+        st = s.state(["pos", "id"])
+        now = np.sort(st["id"][self.boundaries.distance(st["pos"]) < self.contact_distance()].astype(np.int64))
+        new = int(np.count_nonzero(~np.isin(now, self._touching, assume_unique=True)))
+        self._touching = now
+        return new
 
     def sample(self, k: int) -> dict[str, np.ndarray]:
         """Positions and velocities ((m, 3) float32, m <= k) of the k oldest alive agents."""

@@ -187,7 +187,8 @@ class MidiOut(Adapter):
                 continue
             fc = self._figs.get(sw)
             if fc is None or fc.swarm is not s:
-                fc = self._figs[sw] = SwarmFigures(s)
+                sk = runner.sketch
+                fc = self._figs[sw] = SwarmFigures(s, sk.boundaries() if sk._boundaries else None)
             values[sw] = fc.compute(sorted(figs))
         for cc, (sw, fig, axis, (lo, hi), ch) in self.controls.items():
             if sw not in values:

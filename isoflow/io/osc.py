@@ -22,6 +22,7 @@ large sample) is split into several with the same timetag.
     swarms = ["flock"]              # default: every swarm that moves
     figures = ["count", "centroid", "spread", "mean_speed"]   # default: see figures.DEFAULT
     sample = 16                     # also positions and velocities of 16 agents
+    contact = 0.05                  # "contacts": within this of a wall (default: the agents' radius)
 
 In (``--osc-in [HOST:]PORT`` or ``[osc.in]``): a background thread receives datagrams;
 before each frame they are applied, in order of arrival:
@@ -71,11 +72,12 @@ class OscOut(Adapter):
     """Sends each frame's figures to ``host:port`` as one OSC bundle (see the module docstring)."""
 
     def __init__(self, host: str, port: int, *, swarms: list[str] | None = None,
-                 figures: list[str] | None = None, sample: int = 0, realtime: bool = False,
-                 log: Callable[[str], None] = _stderr):
+                 figures: list[str] | None = None, sample: int = 0, contact: float | None = None,
+                 realtime: bool = False, log: Callable[[str], None] = _stderr):
         _require()
         self.host, self.port = host, port
         self.swarms, self.figures, self.sample = swarms, figures, int(sample)
+        self.contact = contact
         self.realtime = realtime
         self.report = Reporter(log)
         fam, _, _, _, self._addr = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
@@ -89,7 +91,7 @@ class OscOut(Adapter):
     def configure(cls, runner, flag: str | None, table: Any, where: str, *, realtime: bool = False,
                   log: Callable[[str], None] = _stderr) -> "OscOut":
         w = f"{where}: [osc.out]"
-        t = check_table(table, w, ("target", "swarms", "figures", "sample")) if table is not None else {}
+        t = check_table(table, w, ("target", "swarms", "figures", "sample", "contact")) if table is not None else {}
         target = flag if flag is not None else t.get("target")
         if target is None:
             raise PresetError(f"{w}: needs target = \"HOST:PORT\" (or give --osc-out HOST:PORT)")
@@ -118,7 +120,12 @@ class OscOut(Adapter):
             raise PresetError(f"{w}: sample = {sample!r} must be an integer in [0, {MAX_SAMPLE}]")
         if figs is not None and any(f in SAMPLED for f in figs) and sample == 0:
             raise PresetError(f"{w}: figures positions/velocities need sample = N (agents to send)")
-        return cls(host, port, swarms=swarms, figures=figs, sample=sample, realtime=realtime, log=log)
+        contact = t.get("contact")
+        if contact is not None and (isinstance(contact, bool) or not isinstance(contact, (int, float))
+                                    or not 0 < contact < 1e6):
+            raise PresetError(f"{w}: contact = {contact!r} must be a distance above 0")
+        return cls(host, port, swarms=swarms, figures=figs, sample=sample, contact=contact, realtime=realtime,
+                   log=log)
 
     # -- the hook ----------------------------------------------------------------------
     def poll(self, runner) -> bool:
@@ -138,7 +145,7 @@ class OscOut(Adapter):
                 continue        # gone after a rebuild in the live window
             fc = self._figs.get(name)
             if fc is None or fc.swarm is not s:
-                fc = self._figs[name] = SwarmFigures(s)
+                fc = self._figs[name] = SwarmFigures(s, sk.boundaries() if sk._boundaries else None, self.contact)
             want = self.figures if self.figures is not None else list(default_figures(s))
             if self.sample and self.figures is None:
                 want = want + list(SAMPLED)
