@@ -23,6 +23,9 @@ keys (before any table) are the sketch's own parameters; tables hold the rest::
     [fluid.fluid]                   # <swarm>.<behavior>: a behavior's Params
     viscosity = 1.5
 
+The tables ``[osc]``, ``[midi]`` and ``[audio]`` (:data:`IO_TABLES`) are not parameters: they
+are kept whole in :attr:`Preset.io` for the adapters of :mod:`isoflow.io`, which check them.
+
 Precedence: ``--set key=value`` over the preset file over the sketch's
 ``defaults`` over each Param's default. Every value is validated; an unknown
 key names the file, the key path and the closest valid names; a wrong type or

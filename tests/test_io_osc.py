@@ -326,3 +326,23 @@ def test_new_wall_contacts(tmp_path):
     s.set("pos", [[0.995, 0.0, 0.0], [0.0, -0.99, 0.0], [0.0, 0.5, 0.0]])
     assert f.compute(["contacts"]) == {"contacts": (1,)}       # left and came back: new again
     assert SwarmFigures(s).compute(["contacts"]) == {"contacts": (0,)}   # no walls: none
+
+
+def test_a_large_sample_is_split_into_bundles_with_one_timetag(rx):
+    from isoflow.io.bench import _runner
+    run = _runner(3000)
+    out = OscOut("127.0.0.1", rx.port, figures=["count", "positions", "velocities"], sample=3000)
+    try:
+        out.poll(run)
+        out.frame(run, 7)
+    finally:
+        out.close()
+    got = rx.wait(2)
+    assert len(got) == 2 and all(len(d) <= 60_000 for d in got)
+    tags = {bundle(d)[0] for d in got}
+    assert tags == {round(7 / 30 * 2 ** 32)}
+    msgs = dict(m for d in got for m in bundle(d)[1])
+    s = run.sketch.stage["agents"]
+    assert msgs["/isoflow/agents/count"] == [3000]
+    assert np.allclose(np.array(msgs["/isoflow/agents/positions"]).reshape(-1, 3), s.positions)   # ids 0.. in order
+    assert np.allclose(np.array(msgs["/isoflow/agents/velocities"]).reshape(-1, 3), s.velocities)
