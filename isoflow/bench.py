@@ -20,6 +20,9 @@ Parts (``--only``):
 * ``osc``      OSC out: ms per frame to compute the default figures of a 100k-agent swarm and
                send them as one bundle to a socket on 127.0.0.1 (target: at most 1 ms), and
                OSC in: frames from a message sent to its being applied (target: 1).
+
+``--json``: the tables go to stderr and the parts' figures (those that return them) to
+stdout as one JSON object.
 """
 from __future__ import annotations
 
@@ -321,27 +324,29 @@ def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
     parts = [p.strip() for o in (args.only or []) for p in o.split(",") if p.strip()]   # --only a,b --only c
-    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup"]
+    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "osc"]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         from .errors import IsoflowError
         raise IsoflowError(f"bench --only {', '.join(bad)}: unknown; valid: {', '.join(PARTS)}")
     import platform
-    results: dict = {}
-    print(f"isoflow bench on {platform.node()}: {os.cpu_count()} cpus, arch={backend.arch_name()}, "
-          f"python {platform.python_version()}")
-    print()
-    for p in parts:
-        fn = globals().get(f"part_{p}")
-        if fn is None:
-            print(f"[{p}] not available yet\n")
-            continue
-        print(f"[{p}]", flush=True)
-        res = fn(args)
-        if res is not None:
-            results[p] = res
-    if getattr(args, "json", None):
-        import json
-        Path(args.json).write_text(json.dumps(results, indent=1, default=str))
-        print(f"wrote {args.json}")
+    import contextlib
+    import json
+    want_json = getattr(args, "json", False)
+    figures: dict = {}
+    with contextlib.redirect_stdout(sys.stderr) if want_json else contextlib.nullcontext():
+        print(f"isoflow bench on {platform.node()}: {os.cpu_count()} cpus, arch={backend.arch_name()}, "
+              f"python {platform.python_version()}")
+        print()
+        for p in parts:
+            fn = globals().get(f"part_{p}")
+            if fn is None:
+                print(f"[{p}] not available yet\n")
+                continue
+            print(f"[{p}]", flush=True)
+            got = fn(args)
+            if got is not None:
+                figures[p] = got
+    if want_json:
+        print(json.dumps({"cpus": os.cpu_count(), "arch": backend.arch_name(), "parts": figures}, indent=1))
     return 0

@@ -106,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeat", type=int, default=3, metavar="N",
                    help="sph and boundary parts: N alternating rounds (of isoflow and the reference, "
                         "of each boundary method); medians are printed (default 3; 1 with --quick)")
-    b.add_argument("--json", metavar="FILE", help="also write the figures of the parts that return them as JSON")
+    b.add_argument("--json", action="store_true", help="tables to stderr, the parts' figures to stdout as JSON")
 
     sub.add_parser("doctor", help="check Taichi, Vulkan (GGUI), a display and ffmpeg")
     return ap

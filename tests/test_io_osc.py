@@ -346,3 +346,15 @@ def test_a_large_sample_is_split_into_bundles_with_one_timetag(rx):
     assert msgs["/isoflow/agents/count"] == [3000]
     assert np.allclose(np.array(msgs["/isoflow/agents/positions"]).reshape(-1, 3), s.positions)   # ids 0.. in order
     assert np.allclose(np.array(msgs["/isoflow/agents/velocities"]).reshape(-1, 3), s.velocities)
+
+
+def test_bench_osc_part_reports_its_figures_as_json():
+    import json
+    r = subprocess.run([sys.executable, "-m", "isoflow", "bench", "--only", "osc", "--quick", "--json"],
+                       capture_output=True, text=True, env=ENV, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)["parts"]["osc"]
+    assert got["agents"] == 20000 and got["frames"] == 50 and got["in_frames"] >= 1
+    assert got["figures"] == ["count", "centroid", "spread", "mean_speed", "max_speed", "kinetic_energy", "births"]
+    assert got["bundles_received"] == 55 and got["bundle_bytes"] > 0
+    assert "[osc]" in r.stderr and "ms/frame (median)" in r.stderr
