@@ -56,10 +56,10 @@ def test_audio_table_drives_parameters_frame_by_frame(tmp_path):
     sk = write_sketch(tmp_path)
     sine_burst(tmp_path / "burst.wav")
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n[audio]\nfile = "burst.wav"\n'
+    pre.write_text(f'[audio]\nfile = "burst.wav"\n'
                    f'band3 = {{ key = "drag", range = [1.0, 9.0] }}\n'
                    f'rms = [{{ key = "sim.speed", range = [1.0, 2.0], smoothing = 0.5 }}]\n')
-    run = Runner(preset=str(pre))
+    run = Runner(str(sk), preset=str(pre))
     with io.attach(run) as ad:
         assert run.sketch.render.frame_count() == 50                 # the render lasts the track
         drag, speed = [], []
@@ -91,9 +91,9 @@ def test_bad_audio_tables(tmp_path, table, msg):
     sk = write_sketch(tmp_path)
     sine_burst(tmp_path / "burst.wav")
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n{table}\n')
+    pre.write_text(f'{table}\n')
     with pytest.raises(IsoflowError) as e:
-        io.attach(Runner(preset=str(pre)))
+        io.attach(Runner(str(sk), preset=str(pre)))
     assert msg in str(e.value)
 
 
@@ -130,8 +130,8 @@ def test_run_loops_the_track_frame_by_frame(tmp_path):
     sk = write_sketch(tmp_path)
     wav = sine_burst(tmp_path / "burst.wav", seconds=0.4, t0=0.0, t1=0.2)      # 10 frames at 25 fps
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n[audio]\nfile = "burst.wav"\nrms = {{ key = "drag", range = [0.0, 10.0] }}\n')
-    run = Runner(preset=str(pre))
+    pre.write_text(f'[audio]\nfile = "burst.wav"\nrms = {{ key = "drag", range = [0.0, 10.0] }}\n')
+    run = Runner(str(sk), preset=str(pre))
     with io.attach(run, realtime=True):
         assert run.sketch.render.frame_count() == 4                               # run: the length is left alone
         seen = []
@@ -166,8 +166,8 @@ def test_live_input_through_sounddevice(tmp_path, monkeypatch):
     monkeypatch.setattr(sd, "InputStream", FakeStream)
     sk = write_sketch(tmp_path)
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n[audio]\ndevice = true\nmid = {{ key = "drag", range = [0.0, 10.0] }}\n')
-    run = Runner(preset=str(pre))
+    pre.write_text(f'[audio]\ndevice = true\nmid = {{ key = "drag", range = [0.0, 10.0] }}\n')
+    run = Runner(str(sk), preset=str(pre))
     with io.attach(run, realtime=True) as ad:
         (st,) = streams
         assert st.running and st.device is None

@@ -67,9 +67,9 @@ def test_render_sends_one_bundle_per_frame_with_figures_and_video_time(tmp_path,
 def test_preset_osc_out_table_selects_figures_and_sample(tmp_path, rx):
     sk = write_sketch(tmp_path)
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n[osc.out]\ntarget = "127.0.0.1:{rx.port}"\nswarms = ["birds"]\n'
+    pre.write_text(f'[osc.out]\ntarget = "127.0.0.1:{rx.port}"\nswarms = ["birds"]\n'
                    f'figures = ["count", "positions"]\nsample = 3\n')
-    run = Runner(preset=str(pre))
+    run = Runner(str(sk), preset=str(pre))
     with io.attach(run) as ad:
         render_to_file(run, tmp_path / "b.mp4", progress=False, frames=1, adapters=ad)
     tag, msgs = bundle(rx.wait(1)[0])
@@ -98,8 +98,8 @@ def test_preset_osc_out_table_selects_figures_and_sample(tmp_path, rx):
 def test_bad_osc_tables_name_the_file_and_key(tmp_path, table, msg):
     sk = write_sketch(tmp_path)
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n{table}\n')
-    run = Runner(preset=str(pre))
+    pre.write_text(f'{table}\n')
+    run = Runner(str(sk), preset=str(pre))
     with pytest.raises(IsoflowError) as e:
         io.attach(run)
     assert msg in str(e.value)
@@ -179,11 +179,11 @@ def test_osc_in_bad_messages_change_nothing_and_are_reported_once(tmp_path):
 def test_osc_in_mapping_table_maps_ranges(tmp_path):
     sk = write_sketch(tmp_path)
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\n[osc.in]\nport = 1\n'
+    pre.write_text(f'[osc.in]\nport = 1\n'
                    f'"/1/fader1" = {{ key = "birds.drag.linear", range = [1.0, 3.0] }}\n'
                    f'"/1/rotary" = {{ key = "drag", range = [0.0, 10.0], from = [0, 127] }}\n'
                    f'"/1/shader" = {{ key = "render.shader" }}\n')
-    run = Runner(preset=str(pre))
+    run = Runner(str(sk), preset=str(pre))
     with io.attach(run, osc_in="127.0.0.1:0") as ad:
         inp = ad.items[0]
         c = SimpleUDPClient("127.0.0.1", inp.port)
@@ -286,13 +286,13 @@ def test_a_saved_preset_keeps_the_io_tables(tmp_path):
     from isoflow import presets as pr
     sk = write_sketch(tmp_path)
     pre = tmp_path / "p.toml"
-    pre.write_text(f'sketch = "{sk}"\ndrag = 2.0\n[osc.out]\ntarget = "127.0.0.1:57120"\n'
+    pre.write_text(f'drag = 2.0\n[osc.out]\ntarget = "127.0.0.1:57120"\n'
                    f'[osc.in]\nport = 9000\n"/f" = {{ key = "drag", range = [0.0, 4.0] }}\n')
     loaded = pr.load(pre)
     assert loaded.values == {"drag": 2.0}
     assert loaded.io == {"osc": {"out": {"target": "127.0.0.1:57120"},
                                  "in": {"port": 9000, "/f": {"key": "drag", "range": [0.0, 4.0]}}}}
-    out = pr.save(Runner(preset=str(pre)).snapshot(), tmp_path / "saved.toml")
+    out = pr.save(Runner(str(sk), preset=str(pre)).snapshot(), tmp_path / "saved.toml")
     assert pr.load(out).io == loaded.io and pr.load(out).values["drag"] == 2.0
 
 
