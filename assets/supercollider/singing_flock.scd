@@ -35,7 +35,7 @@ s.waitForBoot {
         var i = msg[1].asInteger, height = msg[2], speed = msg[3];
         var degree = height.linlin(-1, 1, 0, 14).round;
         if (i < ~voices.size) {
-            ~voices[i].set(\freq, (root + scale.degreeToKey(degree)).midicps,
+            ~voices[i].set(\freq, (root + degree.degreeToKey(scale.degrees, 12)).midicps,
                            \amp, speed.linlin(0, 1.5, 0, 0.12));
         };
     }, '/isoflow/flock/voice');
