@@ -350,8 +350,10 @@ class LiveSession:
         if not w.running:
             return False
         r = self.runner
+        shader = r.sketch.render.shader
         if r.poll_inputs():           # OSC, MIDI, audio (isoflow.io) changed a value: draw again
             self.dirty, self.error = True, ""
+            self._controls_stale |= r.sketch.render.shader != shader
         if self.shown and not self.error and w.take_step():
             try:
                 r.advance()

@@ -277,6 +277,13 @@ def test_live_window_applies_osc_in_even_when_paused_and_rebuilds_for_setup_para
         ses.tick()
         assert run.sketch.stage["birds"].n == 12 and ses.rebuilds == 1
         assert run.sketch.stage["birds"].behaviors["drag"].linear == 4.0     # kept across the rebuild
+        c.send_message("/isoflow/param/render.shader", "density")     # the panel then shows its uniforms
+        assert wait_until(lambda: inp._q.qsize() >= 1)
+        ses.tick()
+        ses.tick()
+        assert any(ctl.key.startswith("shader.") for ctl in ses.window.controls)
+        assert {ctl.key for ctl in ses.window.controls if ctl.key.startswith("shader.")} == \
+            {f"shader.{k}" for k in run.sketch.shader_values("density").params()}
         assert inp.report.problems == []
     finally:
         inp.close()
