@@ -19,7 +19,10 @@ Parts (``--only``):
 * ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache;
 * ``sweep``    ``isoflow sweep``: 8 short two-drops runs serially (this process) vs ``--jobs 2``
                local processes, and on a local Ray (2 CPUs) when Ray is installed: seconds,
-               and each executor's overhead per run (slot time not spent rendering).
+               and each executor's overhead per run (slot time not spent rendering);
+* ``osc``      OSC out: ms per frame to compute the default figures of a 100k-agent swarm and
+               send them as one bundle to a socket on 127.0.0.1 (target: at most 1 ms), and
+               OSC in: frames from a message sent to its being applied (target: 1).
 
 ``--json``: the tables go to stderr and the parts' figures (those that return them) to
 stdout as one JSON object.
@@ -36,7 +39,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "bench" / "splishsplash_dambreak.sh"
-PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep")
+PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep", "osc")
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
@@ -399,11 +402,24 @@ def part_sweep(args) -> dict:
     return {"rows": rows, "ray_init_s": None if ray_init is None else round(ray_init, 2), "note": ray_note}
 
 
+def part_osc(args) -> dict:
+    """OSC out per frame for a 100k-agent swarm (figures + bundle + send), OSC in latency in frames."""
+    from .io.bench import osc_bench
+    res = osc_bench(20_000 if args.quick else 100_000, frames=50 if args.quick else 200)
+    print(_table([{"agents": res["agents"], "figures": len(res["figures"]), "bundle bytes": res["bundle_bytes"],
+                   "ms/frame (median)": f"{res['ms_median']:.3f}", "ms/frame (max)": f"{res['ms_max']:.3f}",
+                   "osc in: frames to apply": res["in_frames"]}],
+                 ["agents", "figures", "bundle bytes", "ms/frame (median)", "ms/frame (max)",
+                  "osc in: frames to apply"]))
+    print()
+    return res
+
+
 def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
     parts = [p.strip() for o in (args.only or []) for p in o.split(",") if p.strip()]   # --only a,b --only c
-    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep"]
+    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep", "osc"]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         from .errors import IsoflowError
