@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="isoflow", description="Swarms and SPH fluids: sketches, presets, video.",
                                  epilog=EPILOG)
     ap.add_argument("--traceback", action="store_true", help="show Python tracebacks of errors")
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"isoflow {__version__}")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
 
     r = sub.add_parser("render", help="render a sketch off-screen to MP4 or PNGs", epilog=EPILOG)
@@ -197,7 +199,7 @@ def _dispatch(args, ap) -> int:
         return 0
     if v == "presets":
         from . import presets as pr
-        from .runner import available, resolve_sketch
+        from .runner import available, resolve_preset_sketch, resolve_sketch
         want = resolve_sketch(args.sketch) if args.sketch else None
         for name, path in available("presets", ".toml").items():
             try:
@@ -207,7 +209,7 @@ def _dispatch(args, ap) -> int:
                 continue
             if want is not None:
                 try:
-                    mine = resolve_sketch(p.sketch, relative_to=p.path.parent) if p.sketch else None
+                    mine = resolve_preset_sketch(p.sketch, p.path) if p.sketch else None
                 except IsoflowError:
                     mine = None
                 if mine != want:

@@ -3,7 +3,7 @@
 A preset names its sketch and sets parameter values by key path. Top-level
 keys (before any table) are the sketch's own parameters; tables hold the rest::
 
-    sketch = "two_drops"            # a sketch name under sketches/, or a path
+    sketch = "two_drops"            # a sketch by name (never a path: a preset runs no file)
     description = "Standard pressure: the drops splash (seed figure 5)."
     stiffness = 0.1013              # a sketch Param
 
@@ -94,7 +94,7 @@ def load(path: str | os.PathLike) -> Preset:
     _flatten(data, "", flat, str(p))
     sketch = flat.pop("sketch", None)
     if sketch is not None and not isinstance(sketch, str):
-        raise PresetError(f"{p}: sketch = {sketch!r} must be a string (a sketch name or path)")
+        raise PresetError(f"{p}: sketch = {sketch!r} must be a string (a sketch name)")
     desc = flat.pop("description", "")
     if not isinstance(desc, str):
         raise PresetError(f"{p}: description must be a string")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from . import presets as pr
+from . import resources
 from .errors import IsoflowError, PresetError, SketchError
 from .params import did_you_mean
 from .sketch import Sketch, function_sketch_class
@@ -23,19 +24,15 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SKETCH = "two_drops"
 
 
-def search_dirs(kind: str) -> list[Path]:
-    """Where sketches/ or presets/ are looked up: the working directory, then the repo."""
-    out = [Path.cwd() / kind, ROOT / kind]
-    uniq = []
-    for p in out:
-        if p not in uniq:
-            uniq.append(p)
-    return uniq
+def search_dirs(kind: str, near: Path | None = None) -> list[Path]:
+    """Where sketches/ or presets/ are looked up: next to ``near``, the working folder, then
+    the built-in ones (:mod:`isoflow.resources`)."""
+    return resources.search_dirs(kind, near)
 
 
-def available(kind: str, ext: str) -> dict[str, Path]:
+def available(kind: str, ext: str, near: Path | None = None) -> dict[str, Path]:
     found: dict[str, Path] = {}
-    for d in search_dirs(kind):
+    for d in search_dirs(kind, near):
         if d.is_dir():
             for f in sorted(d.glob(f"*{ext}")):
                 if not f.name.startswith(("_", ".")):
@@ -43,26 +40,46 @@ def available(kind: str, ext: str) -> dict[str, Path]:
     return found
 
 
-def resolve_sketch(ref: str | None, relative_to: Path | None = None) -> Path:
-    """A sketch path from a name (``two_drops``) or a path (``sketches/two_drops.py``)."""
+def resolve_sketch(ref: str | None) -> Path:
+    """A sketch path from a name (``two_drops``) or a path given on the command line
+    (``sketches/two_drops.py``)."""
     ref = ref or DEFAULT_SKETCH
-    cands = [Path(ref)]
-    if relative_to is not None:
-        cands.insert(0, relative_to / ref)
-    for c in cands:
-        if c.suffix == ".py" and c.is_file():
+    c = Path(ref)
+    if c.is_file():
+        if c.suffix == ".py":
             return c.resolve()
+        raise SketchError(f"{ref}: not a sketch file (a sketch is a .py file)")
     known = available("sketches", ".py")
-    name = Path(ref).stem if ref.endswith(".py") else ref
+    name = c.stem if ref.endswith(".py") else ref
     if name in known:
         return known[name].resolve()
     raise SketchError(f"sketch {ref!r} not found; {did_you_mean(name, known)}")
 
 
+SKETCH_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")
+
+
+def resolve_preset_sketch(name: str, preset_path: Path | None) -> Path:
+    """The sketch a preset names. A preset never runs a file of its choosing: ``sketch``
+    is a name, looked up next to the preset (its project's ``sketches/``), in the working
+    folder's ``sketches/`` and among the built-in sketches."""
+    where = f"{preset_path}: " if preset_path is not None else ""
+    if not SKETCH_NAME.fullmatch(name):
+        raise PresetError(f"{where}sketch = {name!r}: a preset names a sketch by name (letters, digits, _ and -, "
+                          f"e.g. \"two_drops\"), never a file; to use a file, give it on the command line: "
+                          f"isoflow render FILE.py --preset {preset_path or 'PRESET'}")
+    known = available("sketches", ".py", near=preset_path)
+    if name in known:
+        return known[name].resolve()
+    raise PresetError(f"{where}sketch {name!r} not found; {did_you_mean(name, known)}")
+
+
 def resolve_preset(ref: str) -> Path:
     p = Path(ref)
-    if p.suffix == ".toml" and p.is_file():
-        return p.resolve()
+    if p.is_file():
+        if p.suffix == ".toml":
+            return p.resolve()
+        raise PresetError(f"{ref}: not a preset file (a preset is a .toml file)")
     known = available("presets", ".toml")
     name = p.stem if p.suffix == ".toml" else ref
     if name in known:
@@ -150,8 +167,7 @@ class Runner:
                  overrides: dict[str, Any] | None = None, seed: int = 0):
         self.preset = pr.load(resolve_preset(preset)) if preset else None
         if sketch is None and self.preset is not None and self.preset.sketch:
-            rel = self.preset.path.parent if self.preset.path else None
-            self.sketch_path = resolve_sketch(self.preset.sketch, relative_to=rel)
+            self.sketch_path = resolve_preset_sketch(self.preset.sketch, self.preset.path)
         else:
             self.sketch_path = resolve_sketch(sketch)
         self.sets = pr.parse_sets(sets)
@@ -245,6 +261,5 @@ class Runner:
         self.sketch.stage.step(1.0 / self.sketch.render.fps)
 
     def snapshot(self, description: str = "") -> dict:
-        ref = self.name if self.sketch_path.parent in [d.resolve() for d in search_dirs("sketches")] \
-            else str(self.sketch_path)
-        return pr.snapshot(self.sketch, ref, description, baseline=self.baseline)
+        # a preset names its sketch by name, never by path (a preset runs no file of its choosing)
+        return pr.snapshot(self.sketch, self.name, description, baseline=self.baseline)

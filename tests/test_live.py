@@ -93,7 +93,7 @@ def files(tmp_path):
     sketch = tmp_path / "live.py"
     sketch.write_text(SKETCH)
     preset = tmp_path / "live_preset.toml"
-    preset.write_text('sketch = "live.py"\ndescription = "test"\nk = 3.0\n[sim]\nspeed = 1.0\n')
+    preset.write_text('sketch = "live"\ndescription = "test"\nk = 3.0\n[sim]\nspeed = 1.0\n')
     return sketch, preset
 
 
@@ -178,7 +178,7 @@ def test_reset_runs_setup_again_and_keeps_camera(session):
     assert session.msgs["info"][-1] == "reset"
 
 
-def test_save_preset_writes_a_new_file_that_loads_to_the_same_values(session, tmp_path):
+def test_save_preset_writes_a_new_file_that_loads_to_the_same_values(session, files, tmp_path):
     ticks(session, 1)
     session.control("dots.spring.center").set((0.0, 0.5, 0.0))
     session.window.camera.zoom(0.5)
@@ -188,7 +188,8 @@ def test_save_preset_writes_a_new_file_that_loads_to_the_same_values(session, tm
     assert len(saved) == 1
     assert session.window.message == f"saved {saved[0]}"
     assert session.msgs["info"][-1] == f"saved preset {saved[0]}"
-    again = Runner(preset=str(saved[0]))
+    assert pr.load(saved[0]).sketch == "live"                # by name: the file goes on the command line
+    again = Runner(str(files[0]), preset=str(saved[0]))
     assert pr.current_values(again.sketch) == pr.current_values(session.runner.sketch)
     session.window.keys.append("p")                       # a second save: another file, never overwritten
     ticks(session, 1)
@@ -305,7 +306,7 @@ def test_reload_on_preset_file_save(session, files):
     session.control("render.fps").set(20)
     session.window.camera.orbit(0.3, 0.0)
     pos = session.window.camera.position
-    touch(preset, 'sketch = "live.py"\nk = 4.0\n[sim]\nspeed = 2.0\n')
+    touch(preset, 'sketch = "live"\nk = 4.0\n[sim]\nspeed = 2.0\n')
     ticks(session, 1)
     sk = session.runner.sketch
     assert sk.k == 4.0                                     # edited in the file: the file's new value

@@ -43,7 +43,7 @@ def sketch(tmp_path):
     return p
 
 
-def preset(tmp_path, text, name="p.toml", sketch="dot.py"):
+def preset(tmp_path, text, name="p.toml", sketch="dot"):
     p = tmp_path / name
     head = f'sketch = "{sketch}"\n' if sketch else ""
     p.write_text(head + textwrap.dedent(text))
@@ -73,7 +73,7 @@ def test_precedence_set_over_preset_over_defaults_over_param_default(tmp_path, s
         [dot.spring]
         center = [1, 2, 3]
     """)
-    with_preset = Runner(preset=str(p))               # the sketch comes from the preset (relative path)
+    with_preset = Runner(preset=str(p))               # the sketch comes from the preset (a name, found beside it)
     assert with_preset.sketch_path == sketch.resolve()
     assert value(with_preset, "a") == 3.0 and value(with_preset, "render.fps") == 25
     assert value(with_preset, "dot.spring.center") == (1.0, 2.0, 3.0)
@@ -302,7 +302,8 @@ def test_preset_save_command(tmp_path, sketch, capsys):
     assert capsys.readouterr().out.strip().splitlines()[-1] == f"wrote {dest}"
     p = pr.load(dest)
     assert p.values["a"] == 4.0 and p.description == "four"
-    assert Path(p.sketch).resolve() == sketch.resolve()
+    assert p.sketch == "dot"                                  # by name, never a path
+    assert Runner(preset=str(dest)).sketch_path == sketch.resolve()   # found beside the preset
     assert main(["preset", "save", str(sketch), "-o", str(dest)]) == 1
     assert "exists already (use --force to overwrite)" in capsys.readouterr().err.strip().splitlines()[-1]
     assert main(["preset", "save", str(sketch), "-o", str(dest), "--force"]) == 0

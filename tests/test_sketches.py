@@ -13,7 +13,7 @@ import pytest
 
 from isoflow import presets as pr
 from isoflow.output import render_to_file
-from isoflow.runner import ROOT, Runner, load_sketch_class, resolve_sketch
+from isoflow.runner import ROOT, Runner, load_sketch_class, resolve_preset_sketch, resolve_sketch
 
 SKETCHES = sorted(p for p in (ROOT / "sketches").glob("*.py") if not p.name.startswith(("_", ".")))
 PRESETS = sorted(p for p in (ROOT / "presets").glob("*.toml") if not p.name.startswith(("_", ".")))
@@ -84,7 +84,7 @@ def test_sketch_renders_frames_that_are_not_blank(path, tmp_path):
 def test_preset_loads_and_validates(path):
     preset = pr.load(path)
     assert preset.sketch, f"{path.name}: name its sketch (sketch = \"...\")"
-    sketch = resolve_sketch(preset.sketch, relative_to=path.parent)
+    sketch = resolve_preset_sketch(preset.sketch, path)
     # counts lowered with --set, which overrides the preset's values after validating them
     run = Runner(preset=str(path), sets=shrink(sketch), overrides={"render.width": W, "render.height": H})
     assert run.sketch_path == sketch

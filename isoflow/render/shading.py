@@ -224,23 +224,27 @@ class ShaderInfo:
 
 
 def builtin_dir() -> Path:
-    """The repository's top-level ``shaders/`` folder."""
-    import isoflow
-    return Path(isoflow.__file__).resolve().parents[1] / "shaders"
+    """The built-in ``shaders/`` folder (package data; see :mod:`isoflow.resources`)."""
+    from ..resources import builtin_dir as _builtin
+    return _builtin("shaders")
 
 
 def shader_dirs(sketch_dir: str | os.PathLike | None = None) -> list[Path]:
-    """Folders searched for shaders, first match wins: the sketch's ``shaders/``, the
-    folders in ``ISOFLOW_SHADERS``, then the built-in ones."""
+    """Folders searched for shaders, first match wins: the sketch's ``shaders/`` (and
+    ``../shaders/`` for a sketch in a ``sketches/`` folder), the folders in ``ISOFLOW_SHADERS``,
+    the working folder's ``shaders/``, then the built-in ones."""
     out: list[Path] = []
     if sketch_dir is not None:
         p = Path(sketch_dir)
         if p.is_file():
             p = p.parent
         out.append(p / "shaders" if p.name != "shaders" else p)
+        if p.name == "sketches":           # a project laid out like this repository
+            out.append(p.parent / "shaders")
     for part in os.environ.get("ISOFLOW_SHADERS", "").split(os.pathsep):
         if part.strip():
             out.append(Path(part.strip()).expanduser())
+    out.append(Path.cwd() / "shaders")
     out.append(builtin_dir())
     seen, uniq = set(), []
     for d in out:
