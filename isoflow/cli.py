@@ -25,6 +25,19 @@ def _size(text: str):
     return int(m.group(1)), int(m.group(2))
 
 
+SEED_MAX = 2 ** 31 - 1     # Taichi's random_seed is a 32-bit int
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{v} is outside [0, {SEED_MAX}]")
+    return v
+
+
 def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("sketch", nargs="?" if sketch_optional else None, default=None,
                    help="sketch name under sketches/ or a path (default: the preset's sketch, else two_drops)")
@@ -32,7 +45,7 @@ def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("--set", "-s", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter (repeatable), e.g. --set render.shader=velocity")
     p.add_argument("--arch", default=None, help="Taichi backend: cpu (default), gpu, cuda, vulkan, metal, opengl")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help=f"random seed in [0, {SEED_MAX}] (default 0)")
     _traceback_flag(p)
 
 
@@ -117,18 +130,31 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return _dispatch(args, ap)
-    except KeyboardInterrupt:
-        print("isoflow: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", 2)
+        print(f"isoflow: interrupted{_signal_name(signum)}", file=sys.stderr)
+        return 128 + signum
     except IsoflowError as e:
         if getattr(args, "traceback", False):
             traceback.print_exc()
         print(f"isoflow: error: {_one_line(str(e))}", file=sys.stderr)
-        return 1
+        from .errors import UsageError
+        return 2 if isinstance(e, UsageError) else 1
     except Exception as e:  # a bug: show where, then the one-line cause
         traceback.print_exc()
         print(f"isoflow: internal error: {type(e).__name__}: {_one_line(str(e))}", file=sys.stderr)
         return 1
+
+
+def _signal_name(signum: int) -> str:
+    """`` by SIGTERM`` for a signal other than Ctrl-C's SIGINT, else nothing."""
+    import signal
+    if not signum or signum == signal.SIGINT:
+        return ""
+    try:
+        return f" by {signal.Signals(signum).name}"
+    except ValueError:
+        return f" by signal {signum}"
 
 
 def _one_line(text: str) -> str:
@@ -172,17 +198,23 @@ def _dispatch(args, ap) -> int:
     if v == "render":
         _init(args)
         from .output import render_to_file
-        run = _runner(args)
-        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
+        from .errors import raise_on_signals
+        restore = raise_on_signals()        # SIGTERM, SIGHUP: like Ctrl-C
+        try:
+            run = _runner(args)
+            res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
+        finally:
+            restore()
         if res.interrupted:
+            by = _signal_name(res.signum)
             if res.path is None:
-                print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)
+                print(f"isoflow: interrupted{by} before the first frame was done; nothing written", file=sys.stderr)
             else:
                 from .render import output_kind
                 what = "a valid, shorter video" if output_kind(res.path) == "video" else "PNG frames"
-                print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path} ({what})",
+                print(f"isoflow: interrupted{by}: wrote {res.frames} frames to {res.path} ({what})",
                       file=sys.stderr)
-            return 130
+            return 128 + (res.signum or 2)
         print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
         return 0
     if v == "run":

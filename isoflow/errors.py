@@ -34,3 +34,40 @@ class RenderError(IsoflowError):
 
 class SimulationBlowUp(IsoflowError):
     """The simulation produced NaN/inf or velocities beyond any stable bound."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP during a render, handled like Ctrl-C (``signum`` says which);
+    ``isoflow render`` installs the handlers that raise it (see :func:`raise_on_signals`)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+class UsageError(PresetError):
+    """A malformed command line (``--set novalue``): exits 2 like argparse's usage errors."""
+
+
+def raise_on_signals():
+    """Make SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread (where they
+    exist); returns a function that restores the previous handlers."""
+    import signal
+
+    def handler(signum, frame):
+        raise Interrupted(signum)
+
+    old = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is None:
+            continue
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except (ValueError, OSError):   # not the main thread
+            pass
+
+    def restore():
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return restore

@@ -45,6 +45,20 @@ def did_you_mean(name: str, valid: Iterable[str]) -> str:
     return f"valid names: {shown}" if valid else "nothing is settable here"
 
 
+_KIND_WORDS = {"str": "text", "bool": "a boolean", "int": "an integer", "float": "a number", "list": "a list",
+               "tuple": "a list", "dict": "a table", "NoneType": "empty"}
+
+
+def _kind_of(value) -> str:
+    """What a value is, in words (``is an integer``, ``is text``) for error messages."""
+    name = type(value).__name__
+    if name in _KIND_WORDS:
+        return _KIND_WORDS[name]
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape}"
+    return ("an " if name[:1].lower() in "aeiou" else "a ") + name
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:g}"
@@ -125,7 +139,7 @@ class Param:
             if isinstance(value, np.bool_):
                 value = bool(value)
             if not isinstance(value, bool):
-                raise bad(f"is a {type(value).__name__}")
+                raise bad(f"is {_kind_of(value)}")
             out: Any = value
         elif k == "int":
             if isinstance(value, np.integer):
@@ -133,17 +147,17 @@ class Param:
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
                     raise bad("is not an integer (write it without a decimal point)")
-                raise bad(f"is a {type(value).__name__}")
+                raise bad(f"is {_kind_of(value)}")
             out = int(value)
         elif k == "float":
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-                raise bad(f"is a {type(value).__name__}")
+                raise bad(f"is {_kind_of(value)}")
             out = float(value)
             if not math.isfinite(out):
                 raise bad("is not finite")
         elif k == "str":
             if not isinstance(value, str):
-                raise bad(f"is a {type(value).__name__}")
+                raise bad(f"is {_kind_of(value)}")
             out = str(value)
         else:  # vec
             if hasattr(value, "tolist") and getattr(value, "ndim", 1) == 1:  # a numpy vector
@@ -157,7 +171,7 @@ class Param:
                 if not all(math.isfinite(v) for v in out):
                     raise bad("has a component that is not finite")
             else:
-                raise bad(f"is a {type(value).__name__}")
+                raise bad(f"is {_kind_of(value)}")
         if self.choices is not None and out not in self.choices:
             close = close_names(str(out), [str(c) for c in self.choices]) if k == "str" else []
             hint = f" (did you mean {close[0]!r}?)" if close else ""

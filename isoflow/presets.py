@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from .errors import ParamError, PresetError
+from .errors import ParamError, PresetError, UsageError
 from .params import Param, close_names, did_you_mean
 
 META = ("sketch", "description")
@@ -106,11 +106,11 @@ def parse_sets(items: Iterable[str]) -> dict[str, str]:
     out = {}
     for item in items or ():
         if "=" not in item:
-            raise PresetError(f"--set {item!r}: expected key=value (e.g. --set render.shader=velocity)")
+            raise UsageError(f"--set {item!r}: expected key=value (e.g. --set render.shader=velocity)")
         k, v = item.split("=", 1)
         k = k.strip()
         if not k:
-            raise PresetError(f"--set {item!r}: the key is empty")
+            raise UsageError(f"--set {item!r}: the key is empty")
         out[k] = v
     return out
 

@@ -16,7 +16,7 @@ from typing import Any, Iterable
 
 from . import presets as pr
 from . import resources
-from .errors import IsoflowError, PresetError, SketchError
+from .errors import IsoflowError, ParamError, PresetError, SketchError
 from .params import did_you_mean
 from .sketch import Sketch, function_sketch_class
 
@@ -109,8 +109,10 @@ def load_sketch_class(path: Path) -> type:
     except IsoflowError:
         sys.modules.pop(modname, None)
         raise
-    except Exception as e:
+    except (Exception, SystemExit) as e:
         sys.modules.pop(modname, None)
+        if isinstance(e, SystemExit):
+            raise _sketch_failure(e, path, "loading it") from e
         raise SketchError(f"{path}: failed to load: {_where(e, path)}") from e
     classes = [c for c in vars(module).values()
                if inspect.isclass(c) and issubclass(c, Sketch) and c.__module__ == modname]
@@ -143,6 +145,10 @@ def _where(e: BaseException, path: Path) -> str:
 def _sketch_failure(e: BaseException, path: Path, what: str) -> IsoflowError:
     """The error to raise when the sketch's ``what`` (setup(), draw(3)) raised ``e``: the
     message names the sketch file and line; isoflow's own errors keep their class."""
+    if isinstance(e, SystemExit):   # would end the program silently, with no video
+        loc = _where(e, path).partition(" (")[2]
+        return SketchError(f"{path}: {what} called sys.exit({e.code!r}){' (' + loc if loc else ''}; a sketch "
+                           f"cannot end the program: set render.frames or render.seconds, or raise an error")
     msg = f"{path}: {what} failed: {_where(e, path)}"
     if isinstance(e, IsoflowError):
         try:
@@ -150,6 +156,18 @@ def _sketch_failure(e: BaseException, path: Path, what: str) -> IsoflowError:
         except Exception:
             pass
     return SketchError(msg)
+
+
+def check_timing(sk: Sketch) -> None:
+    """A fixed ``sim.dt`` longer than a frame's simulated time (``sim.speed / render.fps``)
+    leaves some frames without a step: the video freezes and stutters. Refuse it."""
+    sim, fps = sk.stage.sim, float(sk.render.fps)
+    frame = float(sim.speed) / fps
+    if sim.timestep == "fixed" and frame > 0 and float(sim.dt) > frame * (1.0 + 1e-6):
+        raise ParamError(
+            f"sim.dt = {float(sim.dt):g} is longer than one frame of simulated time (sim.speed / render.fps = "
+            f"{float(sim.speed):g} / {fps:g} = {frame:.4g} s): frames without a step would freeze the video; "
+            f"give sim.dt <= {frame:.4g}, or sim.timestep = 'adaptive'")
 
 
 class Runner:
@@ -215,12 +233,13 @@ class Runner:
         pr.check_known_early(sk, srcs)
         try:
             sk.setup()
-        except Exception as e:
+        except (Exception, SystemExit) as e:
             raise _sketch_failure(e, self.sketch_path, "setup()") from e
         pr.apply(sk, srcs[:1], "after")
         baseline = pr.current_values(sk)
         pr.apply(sk, srcs[1:], "after")
         pr.check_all_used(sk, srcs)
+        check_timing(sk)
         self.sketch, self.sketch_class, self.baseline = sk, cls, baseline
         return sk
 
@@ -248,11 +267,17 @@ class Runner:
     def draw(self, k: int):
         """Run the sketch's draw() for frame ``k``; returns the frame's draw list."""
         sk = self.sketch
+        if k == 0:
+            # frame 0 shows setup()'s state with its density and pressure evaluated (not the
+            # placeholders 1000 and 0): the forces pass the first step runs anyway. The stage
+            # stays marked for that pass, so the simulation is the same as without this.
+            sk.stage.prime()
+            sk.stage._dirty = True
         sk.frame = k
         sk.drawlist.clear()
         try:
             sk.draw(k)
-        except Exception as e:
+        except (Exception, SystemExit) as e:
             raise _sketch_failure(e, self.sketch_path, f"draw({k})") from e
         return sk.drawlist
 

@@ -219,6 +219,8 @@ class Swarm:
     # -- storage ---------------------------------------------------------------
     def _alloc(self):
         cap = self.capacity
+        from .memory import check_swarm
+        check_swarm(self.name, cap, self._rows)     # refuse, in one line, what cannot be held
         self.f3 = ti.Vector.ndarray(3, ti.f32, (self._rows["f3"], cap))
         self.f1 = ti.ndarray(ti.f32, (self._rows["f1"], cap))
         self.i1 = ti.ndarray(ti.i32, (self._rows["i1"], cap))
@@ -409,6 +411,16 @@ class Swarm:
             return arr[a.row, start:end].copy()
         out = arr[a.row:a.row + a.dim, start:end].T.copy()
         return out[:, 0] if a.dim == 1 else out
+
+    def reference_density(self) -> float:
+        """The rest density displays compare with (the ``density`` shader's default): that
+        of the first active behavior declaring a ``rest_density`` (the fluid's rho0), else the
+        swarm's own :attr:`rest_density` (the one block-created agents' masses come from)."""
+        for b in self.behaviors.active():
+            v = b.param_values().get("rest_density")
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
+                return float(v)
+        return self.rest_density
 
     def get(self, name: str) -> np.ndarray:
         """Parameter ``name`` of the alive agents as a numpy array ((n,), (n, 3) or (n, dim))."""

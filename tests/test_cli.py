@@ -195,7 +195,8 @@ def test_export_particles(capsys, tmp_path):
     first, last = read_particles(plys[0]), read_particles(plys[-1])
     assert first["pos"].shape == (432, 3)
     sk = Runner().sketch
-    assert np.allclose(first["pos"], sk.stage["fluid"].positions, atol=1e-6)   # frame 0: setup's state
+    by_id = np.argsort(first["id"])            # frame 0's forces pass sorted the agents by cell
+    assert np.allclose(first["pos"][by_id], sk.stage["fluid"].positions, atol=1e-6)   # frame 0: setup's state
     assert not np.allclose(last["pos"], first["pos"])
 
 

@@ -360,7 +360,7 @@ def test_quit_closes_the_window(session):
 
 
 def test_set_param_with_a_wrong_type_says_so(session):
-    with pytest.raises(ParamError, match=r"k = 'lots': is a str; expected a number in \[0, 100\]"):
+    with pytest.raises(ParamError, match=r"k = 'lots': is text; expected a number in \[0, 100\]"):
         session.set_param("k", "lots")
     with pytest.raises(ParamError, match="has 2 components"):
         session.set_param("camera.position", (1.0, 2.0))

@@ -157,11 +157,11 @@ def test_unknown_key_in_sketch_defaults_names_the_sketch(tmp_path):
 
 # -- wrong types and ranges --------------------------------------------------------------------
 @pytest.mark.parametrize("text, expect", [
-    ('a = "big"\n', ["a = 'big'", "is a str", "expected a number in [0, 10]"]),
+    ('a = "big"\n', ["a = 'big'", "is text", "expected a number in [0, 10]"]),
     ("a = 11.0\n", ["a = 11", "above the maximum", "expected a number in [0, 10]"]),
     ("a = -1\n", ["a = -1", "below the minimum", "in [0, 10]"]),
     ("n = 2.0\n", ["n = 2", "not an integer", "expected an integer in [1, 8]"]),
-    ("n = true\n", ["n = True", "is a bool", "an integer in [1, 8]"]),
+    ("n = true\n", ["n = True", "is a boolean", "an integer in [1, 8]"]),
     ("[render]\nfps = 1000\n", ["render.fps = 1000", "above the maximum", "an integer in [1, 240]"]),
     ("[render]\nbackend = 'gguii'\n", ["render.backend = 'gguii'", "did you mean 'ggui'",
                                        "one of 'ggui', 'raster', 'ggui-scene'"]),
@@ -228,7 +228,7 @@ def test_preset_file_problems(tmp_path, sketch):
 def test_a_preset_runs_no_code(tmp_path, sketch):
     marker = tmp_path / "ran"
     p = preset(tmp_path, f'a = "__import__(\'os\').system(\'touch {marker}\')"\n')
-    with pytest.raises(PresetError, match="is a str"):
+    with pytest.raises(PresetError, match="is text"):
         Runner(preset=str(p))
     assert not marker.exists()
 

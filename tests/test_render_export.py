@@ -29,3 +29,19 @@ def test_ply_round_trip(tmp_path):
     assert np.abs(got["color"] - col).max() <= 0.5 / 255 + 1e-6
     assert np.array_equal(got["id"], np.arange(37))
     assert sorted(p.name for p in (tmp_path / "ply").iterdir()) == ["smoke_00007.ply", "water_00007.ply"]
+
+
+def test_an_empty_swarm_exports_an_empty_cloud(tmp_path):
+    """Defect 2: a swarm with no agents on a frame (a tap before it opens) used to crash trimesh."""
+    st = Stage()
+    st.swarm("tap", 10, space=None)
+    full = st.swarm("full", 4, space=None)
+    full.add_points(np.ones((3, 3)))
+    files = ParticleExporter(tmp_path).export(st, 0)
+    got = read_particles(tmp_path / "tap_00000.ply")
+    assert got["pos"].shape == (0, 3) and got["density"].shape == (0,) and got["id"].shape == (0,)
+    head = (tmp_path / "tap_00000.ply").read_bytes().split(b"end_header\n")
+    assert head[1] == b"" and b"element vertex 0\n" in head[0]
+    assert head[0] == (tmp_path / "full_00000.ply").read_bytes().split(b"end_header\n")[0].replace(
+        b"vertex 3", b"vertex 0")                                 # the same properties in every file
+    assert np.allclose(read_particles(tmp_path / "full_00000.ply")["pos"], 1.0) and len(files) == 2

@@ -73,6 +73,8 @@ class FrameSource:
         if self.backend not in BACKENDS:
             raise RenderError(f"render.backend = {self.backend!r} is not known; expected one of {', '.join(BACKENDS)}")
         self.width, self.height = settings.size
+        from ..memory import check_frame
+        check_frame(self.width, self.height, self.backend)
         self.renderer = None
         self.presenter = None
         self.note = ""
@@ -114,6 +116,7 @@ class RenderResult:
     interrupted: bool = False
     exported: list = field(default_factory=list)
     note: str = ""            # e.g. the ggui -> raster fallback
+    signum: int = 0           # interrupted: the signal (2 Ctrl-C, 15 SIGTERM, 1 SIGHUP)
 
     @property
     def fps(self) -> float:
@@ -141,7 +144,7 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     src = source or FrameSource(settings, sketch_dir=sketch_dir, fallback=fallback)
     writer = open_output(output, src.width, src.height, settings.fps, crf=settings.crf, preset=settings.preset)
     try:
-        exporter = ParticleExporter(export_dir) if export_dir else None
+        exporter = ParticleExporter(export_dir, staged=True) if export_dir else None
     except BaseException:
         writer.abort()
         raise
@@ -165,10 +168,13 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
                                       if isinstance(it, Particles)}.values()), i)
             if bar is not None:
                 bar.update(1)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         interrupted = True
+        signum = getattr(e, "signum", 2)
     except BaseException:
         writer.abort()
+        if exporter is not None:
+            exporter.abort()
         raise
     finally:
         if bar is not None:
@@ -176,12 +182,23 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
         if own:
             src.close()
     path = None
-    if writer.frames:
-        path = Path(writer.close())
-    else:
+    try:
+        if writer.frames:
+            path = Path(writer.close())
+        else:
+            writer.abort()
+        exported = exporter.commit() if exporter is not None and path is not None else []
+    except BaseException:
         writer.abort()
-    return RenderResult(path, writer.frames, time.perf_counter() - t0, interrupted,
-                        exporter.files if exporter else [], src.note)
+        if exporter is not None:
+            exporter.abort()
+        raise
+    if exporter is not None and path is None:
+        exporter.abort()
+    res = RenderResult(path, writer.frames, time.perf_counter() - t0, interrupted, exported, src.note)
+    if interrupted:
+        res.signum = signum
+    return res
 
 
 # -- benchmark ----------------------------------------------------------------------

@@ -586,7 +586,7 @@ class Renderer:
         h[D_USE_COLOR] = 0.0 if item.color is None else 1.0
         h[D_COLOR:D_COLOR + 3] = item.color if item.color is not None else (0.0, 0.0, 0.0)
         h[D_TIME] = time
-        h[D_REST] = item.swarm.rest_density
+        h[D_REST] = item.swarm.reference_density()   # the fluid's rho0 where it has one
         sh.pack(item.params, h)
         return sh, slot
 

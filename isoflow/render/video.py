@@ -12,7 +12,10 @@
 Nothing half-written is left behind. The video goes to a hidden temporary file
 in the destination folder (``.<name>.<random>.partial.mp4``) that is moved into
 place only by a successful :meth:`VideoWriter.close`; :meth:`~VideoWriter.abort`
-deletes it. Each PNG is written to a temporary name and renamed.
+deletes it. PNG frames go to a hidden folder inside the destination folder and
+are moved into place together when the render ends (:mod:`.staging`); frames of an
+earlier render there that this one did not write again are removed then, and a
+failed render leaves the earlier frames untouched.
 
 Ctrl-C: imageio-ffmpeg starts ffmpeg in its own process group, so the
 interrupt reaches Python only; :meth:`VideoWriter.write` holds the interrupt back
@@ -36,6 +39,7 @@ import numpy as np
 
 from ..errors import RenderError
 from .settings import check_even
+from .staging import StagedFolder, pattern_regex
 
 VIDEO_EXTS = (".mp4", ".m4v", ".mov")
 IMAGE_EXTS = (".png",)
@@ -44,28 +48,50 @@ _PATTERN = re.compile(r"%0?\d*d")
 
 @contextmanager
 def _hold_sigint():
-    """Defer one SIGINT until the block ends (main thread only); a second one interrupts at once."""
+    """Defer SIGINT (and SIGTERM, SIGHUP where a Python handler is set for them, as
+    ``isoflow render`` does) until the block ends, main thread only; a second signal
+    interrupts at once. At the end the held signal's own handler runs (and raises)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     got = []
-    old = signal.getsignal(signal.SIGINT)
+    sigs = [signal.SIGINT] + [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    olds = {}
 
     def handler(signum, frame):
         got.append(signum)
-        signal.signal(signal.SIGINT, old if callable(old) else signal.default_int_handler)
+        for sg, h in olds.items():
+            signal.signal(sg, h)
 
     try:
-        signal.signal(signal.SIGINT, handler)
+        for sg in sigs:
+            h = signal.getsignal(sg)
+            if sg == signal.SIGINT and not callable(h):
+                h = signal.default_int_handler
+            elif not callable(h):
+                continue
+            olds[sg] = signal.getsignal(sg)
+            signal.signal(sg, handler)
     except (ValueError, TypeError):  # not allowed here: run unprotected
+        for sg, h in olds.items():
+            signal.signal(sg, h)
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sg, h in olds.items():
+            signal.signal(sg, h)
     if got:
+        h = olds.get(got[0])
+        if callable(h) and h is not signal.default_int_handler:
+            h(got[0], None)
         raise KeyboardInterrupt
+
+
+def _os_reason(e: OSError) -> str:
+    """An OSError's reason alone (``No space left on device``), without the errno prefix."""
+    return e.strerror or str(e)
 
 
 def _check_frame(frame: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -97,13 +123,18 @@ class VideoWriter:
         check_even(self.width, self.height)
         if not 0 <= int(crf) <= 51:
             raise RenderError(f"render.crf = {crf}: must be in [0, 51]")
+        bad = next((p for p in self.path.parents if p.exists() and not p.is_dir()), None)
+        if bad is not None:
+            raise RenderError(f"cannot write the video {self.path}: {bad} is a file, not a folder")
+        if self.path.is_dir():
+            raise RenderError(f"cannot write the video {self.path}: it is a folder")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".partial" + self.path.suffix,
                                        dir=self.path.parent)
             os.close(fd)
         except OSError as e:
-            raise RenderError(f"cannot write the video {self.path}: {e}") from None
+            raise RenderError(f"cannot write the video {self.path}: {_os_reason(e)}") from None
         self.tmp_path = Path(tmp)
         self.frames = 0
         self.closed = False
@@ -133,7 +164,7 @@ class VideoWriter:
                 self._gen.send(a)
             except (OSError, StopIteration) as e:
                 self.abort()
-                raise RenderError(f"ffmpeg stopped while writing {self.path}: {e}") from None
+                raise RenderError(self._failure("stopped while writing", e)) from None
             self.frames += 1
 
     def close(self) -> Path:
@@ -151,7 +182,7 @@ class VideoWriter:
             raise
         except Exception as e:
             self._discard()
-            raise RenderError(f"ffmpeg failed to finish {self.path}: {e}") from None
+            raise RenderError(self._failure("failed to finish", e)) from None
         self.closed = True
         if not self.tmp_path.exists() or self.tmp_path.stat().st_size == 0:
             raise RenderError(f"ffmpeg wrote nothing for {self.path}")
@@ -163,6 +194,21 @@ class VideoWriter:
             pass
         os.replace(self.tmp_path, self.path)
         return self.path
+
+    def _failure(self, doing: str, e: BaseException) -> str:
+        """The message for ffmpeg's failure: a full disk says so (ffmpeg's own exit shows
+        here only as a broken pipe), else ffmpeg's message on one line."""
+        import errno
+        import shutil
+        full = isinstance(e, OSError) and e.errno == errno.ENOSPC
+        try:
+            full = full or shutil.disk_usage(self.path.parent).free < max(1 << 20, 4 * self.width * self.height)
+        except OSError:
+            pass
+        if full:
+            return f"ffmpeg {doing} {self.path}: no space left on device"
+        text = " ".join(str(e).split())
+        return f"ffmpeg {doing} {self.path}: {text[:300]}"
 
     def _discard(self) -> None:
         self.closed = True
@@ -216,10 +262,9 @@ class PngSequenceWriter:
         except (TypeError, ValueError):
             raise RenderError(f"{target}: a PNG pattern needs exactly one %d field (frame_%04d.png)") from None
         self.folder = Path(self.pattern % 0).parent
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise RenderError(f"cannot create the folder {self.folder}: {e}") from None
+        name = Path(self.pattern).name
+        self.stage = StagedFolder(self.folder, pattern_regex(name), "PNG frames")
+        self.name_pattern = name
         self.width, self.height = int(width), int(height)
         self.index = int(start)
         self.frames = 0
@@ -232,30 +277,27 @@ class PngSequenceWriter:
         if self.closed:
             raise RenderError(f"{self.pattern}: write() after close()/abort()")
         a = _check_frame(frame, self.width, self.height)
-        dest = Path(self.pattern % self.index)
-        tmp = dest.with_name(f".{dest.name}.partial.png")
+        name = self.name_pattern % self.index
         try:
             with _hold_sigint():
-                iio.imwrite(tmp, a, extension=".png")
-                os.replace(tmp, dest)
+                iio.imwrite(self.stage.path(name), a, extension=".png")
         except OSError as e:
-            raise RenderError(f"cannot write {dest}: {e}") from None
-        self.written.append(dest)
+            raise RenderError(f"cannot write {self.stage.final(name)}: {_os_reason(e)}") from None
         self.index += 1
         self.frames += 1
 
     def close(self) -> Path:
-        self.closed = True
+        """Move the frames into the folder together; the frames of an earlier render there
+        that this one did not write again are removed (:class:`StagedFolder`)."""
+        if not self.closed:
+            self.closed = True
+            self.written = self.stage.commit()
         return self.folder
 
     def abort(self) -> None:
-        """Delete the frames this writer wrote."""
+        """Delete the frames this writer wrote; an earlier render's frames stay untouched."""
         self.closed = True
-        for p in self.written:
-            try:
-                p.unlink()
-            except FileNotFoundError:
-                pass
+        self.stage.abort()
 
     def __enter__(self):
         return self
