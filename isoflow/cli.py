@@ -101,6 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     _traceback_flag(sub.add_parser("shaders", help="list the particle shaders"))
 
+    nw = sub.add_parser("new", help="write a commented sketch and a preset into the working folder")
+    nw.add_argument("name", help="the new sketch's name (sketches/NAME.py, presets/NAME.toml)")
+    nw.add_argument("--force", action="store_true", help="overwrite existing files")
+    _traceback_flag(nw)
+
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
@@ -125,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if not args.verb:
         ap.print_help(sys.stderr)
-        print("isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+        print("isoflow: error: no verb given (render, run, new, sketches, presets, preset, params, shaders, "
               "bench, doctor)", file=sys.stderr)
         return 2
     try:
@@ -269,6 +274,12 @@ def _dispatch(args, ap) -> int:
         from .render import shading
         for name, desc in shading.shader_descriptions().items():
             print(f"{name:16s} {desc}")
+        return 0
+    if v == "new":
+        from .new import create
+        sketch, preset = create(args.name, force=args.force)
+        print(f"wrote {sketch} and {preset}; render it: isoflow render {args.name} "
+              f"(or --preset {args.name}), watch it: isoflow run {args.name}")
         return 0
     if v == "bench":
         from . import bench
