@@ -151,6 +151,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def summary(res, fps: float) -> str:
+    """``wrote renders/x.mp4 (360 frames, 12.0 s of video at 30 fps; rendered in 41.3 s)``:
+    the video's length and the wall time."""
+    from .render import output_kind
+    of = "of video " if output_kind(res.path) == "video" else ""
+    return (f"wrote {res.path} ({res.frames} frames, {res.frames / fps:.1f} s {of}at {fps:g} fps; "
+            f"rendered in {res.seconds:.1f} s)")
+
+
 def _signal_name(signum: int) -> str:
     """`` by SIGTERM`` for a signal other than Ctrl-C's SIGINT, else nothing."""
     import signal
@@ -220,7 +229,7 @@ def _dispatch(args, ap) -> int:
                 print(f"isoflow: interrupted{by}: wrote {res.frames} frames to {res.path} ({what})",
                       file=sys.stderr)
             return 128 + (res.signum or 2)
-        print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
+        print(summary(res, run.sketch.render.fps))
         return 0
     if v == "run":
         _init(args)

@@ -129,7 +129,7 @@ def test_every_verb_has_help_text():
     (["render", "--set", "stiffness=-1"], 1,
      "isoflow: error: --set: stiffness = -1: is below the minimum; expected a number in [1e-06, 1000]"),
     (["render", "--nope"], 2, "isoflow: error: unrecognized arguments: --nope"),
-    ([], 2, "isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+    ([], 2, "isoflow: error: no verb given (render, run, new, sketches, presets, preset, params, shaders, "
             "bench, doctor)"),
     (["preset"], 2, "isoflow: error: preset: give an action (save)"),
     (["bench", "--only", "sph,nosuch", "--only", "tapp"], 1,
@@ -145,7 +145,7 @@ def test_errors_end_with_a_one_line_cause(capsys, tmp_path, args, rc, last):
 def test_odd_size_for_video_names_keys(capsys, tmp_path):
     rc, _, err = run_main(capsys, "render", "--size", "321x240", "--frames", "1", "-o", str(tmp_path / "a.mp4"))
     assert rc == 1
-    assert last_line(err).startswith("isoflow: error: render.width=321: H.264 video (yuv420p) needs an even")
+    assert last_line(err).startswith("isoflow: error: render.width=321: MP4 and WebM video (yuv420p) need an even")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -138,7 +138,7 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     """
     n = int(frames if frames is not None else settings.frame_count())
     kind = output_kind(output)
-    if kind == "video":
+    if kind == "video" and not str(output).lower().endswith(".gif"):   # GIF: any size
         settings.check_video_size()
     own = source is None
     src = source or FrameSource(settings, sketch_dir=sketch_dir, fallback=fallback)

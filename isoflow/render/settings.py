@@ -79,5 +79,5 @@ def check_even(width: int, height: int) -> None:
     bad = [f"render.{k}={v}" for k, v in (("width", width), ("height", height)) if int(v) % 2]
     if bad:
         w2, h2 = int(width) + int(width) % 2, int(height) + int(height) % 2
-        raise RenderError(f"{' and '.join(bad)}: H.264 video (yuv420p) needs an even width and height; "
+        raise RenderError(f"{' and '.join(bad)}: MP4 and WebM video (yuv420p) need an even width and height; "
                           f"use {w2}x{h2}, or write PNG frames instead")

@@ -5,6 +5,7 @@
 * ``*.mp4``, ``*.m4v``, ``*.mov``: :class:`VideoWriter`, H.264 (libx264) in
   ``yuv420p`` with ``+faststart``, which plays in browsers and QuickTime. yuv420p
   needs an even width and height; odd sizes raise :class:`RenderError` up front.
+  ``*.webm``: VP9 (libvpx-vp9), yuv420p too; ``*.gif``: an animated GIF, any size.
 * a folder (an existing directory, a path ending in ``/``, or a path without a
   suffix): PNG files ``frame_00000.png``, ``frame_00001.png``, ... inside it;
 * a pattern such as ``out/frame_%04d.png``: PNG files numbered by the pattern.
@@ -41,7 +42,9 @@ from ..errors import RenderError
 from .settings import check_even
 from .staging import StagedFolder, pattern_regex
 
-VIDEO_EXTS = (".mp4", ".m4v", ".mov")
+VIDEO_EXTS = (".mp4", ".m4v", ".mov", ".webm", ".gif")
+#: formats without yuv420p's even-size rule
+ANY_SIZE_EXTS = (".gif",)
 IMAGE_EXTS = (".png",)
 _PATTERN = re.compile(r"%0?\d*d")
 
@@ -105,12 +108,16 @@ def _check_frame(frame: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 class VideoWriter:
-    """H.264 MP4 writer. ``write(frame)`` takes ``uint8 (height, width, 3)`` rows top-first.
+    """Video writer through imageio-ffmpeg. ``write(frame)`` takes ``uint8 (height, width, 3)``
+    rows top-first. The extension picks the format: ``.mp4``/``.m4v``/``.mov`` H.264 (yuv420p),
+    ``.webm`` VP9 (yuv420p, constant quality), ``.gif`` an animated GIF with one palette made
+    from all frames (ffmpeg's palettegen/paletteuse; any size).
 
     Args:
-        path: destination (.mp4, .m4v or .mov); its folder is created if needed.
-        crf: x264 constant rate factor (0 lossless .. 51 worst; 18 looks lossless).
-        preset: x264 speed preset.
+        path: destination; its folder is created if needed.
+        crf: constant rate factor (H.264: 0 lossless .. 51 worst, 18 looks lossless; VP9 gets
+            ``crf + 13``, its scale's equivalent; unused by GIF).
+        preset: x264 speed preset (H.264 only).
     """
 
     def __init__(self, path, width: int, height: int, fps: float = 30, *, crf: int = 18,
@@ -120,7 +127,9 @@ class VideoWriter:
         if self.path.suffix.lower() not in VIDEO_EXTS:
             raise RenderError(f"{self.path}: a video needs one of the extensions {', '.join(VIDEO_EXTS)}")
         self.width, self.height, self.fps = int(width), int(height), fps
-        check_even(self.width, self.height)
+        ext = self.path.suffix.lower()
+        if ext not in ANY_SIZE_EXTS:
+            check_even(self.width, self.height)
         if not 0 <= int(crf) <= 51:
             raise RenderError(f"render.crf = {crf}: must be in [0, 51]")
         bad = next((p for p in self.path.parents if p.exists() and not p.is_dir()), None)
@@ -138,13 +147,19 @@ class VideoWriter:
         self.tmp_path = Path(tmp)
         self.frames = 0
         self.closed = False
-        out = ["-preset", str(preset), "-crf", str(int(crf)), "-movflags", "+faststart"]
-        if self.path.suffix.lower() == ".mov":
-            out += ["-f", "mov"]
+        codec, pix = "libx264", "yuv420p"
+        if ext == ".webm":
+            codec = "libvpx-vp9"
+            out = ["-crf", str(min(63, int(crf) + 13)), "-b:v", "0", "-row-mt", "1", "-f", "webm"]
+        elif ext == ".gif":
+            codec, pix = "gif", "pal8"
+            out = ["-filter_complex", "split[a][b];[a]palettegen=stats_mode=diff[p];[b][p]paletteuse",
+                   "-f", "gif"]
         else:
-            out += ["-f", "mp4"]
+            out = ["-preset", str(preset), "-crf", str(int(crf)), "-movflags", "+faststart",
+                   "-f", "mov" if ext == ".mov" else "mp4"]
         self._gen = imageio_ffmpeg.write_frames(str(self.tmp_path), (self.width, self.height), fps=fps,
-                                                codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                                codec=codec, pix_fmt_in="rgb24", pix_fmt_out=pix,
                                                 quality=None, macro_block_size=1, ffmpeg_log_level="error",
                                                 output_params=out)
         try:
