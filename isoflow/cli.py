@@ -77,8 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
 
+    from .render.window import KEYS_TEXT
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
-                       epilog=EPILOG)
+                       epilog=f"{KEYS_TEXT}. {EPILOG}")
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
 

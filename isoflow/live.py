@@ -9,7 +9,10 @@ tests drive it with a fake window (no display needed). The real window is
 * ``running``, ``take_step()`` (pause and single steps live in the window);
 * ``show(drawlist, settings, status)``, ``close()``;
 * the attributes ``controls`` (one slider each), ``camera`` (and
-  ``controller.camera``) and ``message``, which the session replaces after a rebuild.
+  ``controller.camera``) and ``message``, which the session replaces after a rebuild;
+* ``input`` (optional): the last poll's :class:`~isoflow.interact.InputFrame`, handed to
+  the sketch's ``self.mouse``, ``self.keys`` and callbacks; ``controller.sketch_mouse``
+  is set when the sketch owns the left button.
 
 Each loop turn (:meth:`LiveSession.tick`): reload if the sketch or preset file
 changed, apply a pending rebuild, poll input, advance the simulation one frame
@@ -327,10 +330,12 @@ class LiveSession:
         if self._controls_stale:
             self._controls_stale = False
             w.controls = self.controls()
+        self._interaction_mode()
         w.poll()
         if not w.running:
             return False
         r = self.runner
+        self._interact()
         if self.shown and not self.error and w.take_step():
             try:
                 r.advance()
@@ -351,8 +356,39 @@ class LiveSession:
         self.shown = True
         return True
 
+    # -- interaction (isoflow.interact) ---------------------------------------------------
+    def _interaction_mode(self) -> None:
+        from .interact import wants_mouse
+        ctl = getattr(self.window, "controller", None)
+        if ctl is not None:
+            ctl.sketch_mouse = wants_mouse(self.runner.sketch)
+
+    def _interact(self) -> None:
+        """Hand the window's input of this poll to the sketch: ``self.mouse``, ``self.keys``
+        and its callbacks. A callback's error holds the simulation like a draw() error."""
+        frame = getattr(self.window, "input", None)
+        if frame is None or self.error:
+            return
+        from .interact import dispatch
+        from .runner import _sketch_failure
+        sk = self.runner.sketch
+        size = getattr(self.window, "size", None) or (getattr(self.window, "width", None),
+                                                       getattr(self.window, "height", None))
+        w, h = size if all(size) else sk.render.size
+        drives = [(b, n, tuple(b._values[n])) for b, n, _ in sk.mouse._drives]
+        try:
+            called = dispatch(sk, frame, self.window.camera, int(w), int(h))
+        except Exception as e:
+            self._fail("a mouse or key callback failed",
+                       _sketch_failure(e, self.runner.sketch_path, "the callback"))
+            return
+        if called or any(tuple(b._values[n]) != v for b, n, v in drives):
+            self.dirty = True
+
     def run(self) -> None:
         """Loop until the window closes (then close it)."""
+        from .render.window import KEYS_TEXT
+        self.info(KEYS_TEXT)
         try:
             while self.tick():
                 pass

@@ -28,6 +28,10 @@ what to draw; if not overridden every swarm is drawn with ``render.shader``),
 the frame is rendered, then the stage advances ``1 / render.fps`` seconds of
 video time (times ``sim.speed``). Frame 0 shows the state ``setup()`` made.
 
+Interaction (``isoflow run``): ``self.mouse`` (screen and world position, buttons),
+``self.keys`` and the callbacks ``mouse_pressed``, ``mouse_released``, ``mouse_dragged``,
+``mouse_moved``, ``key_pressed(key)``, ``key_released(key)``; see :mod:`isoflow.interact`.
+
 Module-function sketches are accepted too: ``def setup(s)`` and
 ``def draw(s, frame)`` taking the sketch object, with ``params = {name: Param}``.
 """
@@ -65,6 +69,9 @@ class Sketch(Parametrized):
         self._boundaries: list = []
         self._shader_values: dict = {}
         self.directory = None   # the sketch file's folder (its own shaders/ are found there)
+        from .interact import Keys, Mouse
+        self.mouse = Mouse()    # the live window's mouse and keys (isoflow.interact)
+        self.keys = Keys()
 
     # -- parameters --------------------------------------------------------
     def _get_param(self, name: str) -> Any:

@@ -556,7 +556,7 @@ class Flock(Behavior):
     agility = Param(4.0, min=0.0, max=1e4, doc="steering rate (1/s): acceleration = agility * (desired - velocity)")
     # Reynolds 1999 steering behaviors
     seek = Param(0.0, min=-100.0, max=100.0, doc="weight of seeking seek_target")
-    seek_target = Param((0.0, 0.0, 0.0), doc="point to seek (live: the mouse can move it)")
+    seek_target = Param((0.0, 0.0, 0.0), doc="point to seek (live: mouse.drive(flock, 'seek_target'))")
     flee = Param(0.0, min=0.0, max=100.0, doc="weight of fleeing flee_target")
     flee_target = Param((0.0, 0.0, 0.0), doc="point to flee from (a predator, the mouse)")
     flee_radius = Param(0.5, min=0.0, max=1e6, doc="flee only within this distance of flee_target")

@@ -120,7 +120,8 @@ def _attract(f3: ND3, n: ti.i32, px: ti.f32, py: ti.f32, pz: ti.f32, strength: t
 
 
 class Attractor(Behavior):
-    """Pull toward ``point`` (the mouse can move it live): a = strength * falloff(r / reach) * unit(point - x).
+    """Pull toward ``point`` (``self.mouse.drive(attractor, "point")`` in a sketch's setup() moves it
+    with the mouse in ``isoflow run``): a = strength * falloff(r / reach) * unit(point - x).
 
     ``reach`` 0 means everywhere (falloffs constant or inverse_square). Falloffs:
     constant; linear ``1 - q``; smooth ``(1 - q^2)^2``; inverse_square
@@ -132,7 +133,7 @@ class Attractor(Behavior):
     reads = ("pos",)
     writes = ("acc",)
     sign = 1.0
-    point = Param((0.0, 0.0, 0.0), doc="the attracting point (live: moved by the mouse)")
+    point = Param((0.0, 0.0, 0.0), doc="the attracting point (live: mouse.drive(attractor, 'point'))")
     strength = Param(2.0, min=-1e6, max=1e6, doc="acceleration at the point (units/s^2); negative repels")
     reach = Param(1.0, min=0.0, max=1e6, doc="no effect beyond this distance (0: reaches everywhere)")
     falloff = Param("smooth", choices=FALLOFFS, doc="how the pull fades with distance: constant, linear, smooth, inverse_square")

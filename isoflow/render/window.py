@@ -14,6 +14,7 @@ right drag, shift+drag pan
 space                  pause / resume
 . or n                 one step while paused
 r                      reset (the runner re-runs setup())
+(a choice parameter)   its button cycles through the choices
 p                      save the current parameters as a preset
 h                      hide / show the panel
 Escape                 quit
@@ -49,6 +50,27 @@ _KEY_TO_ACTION = {k: a for a, keys in KEYMAP.items() for k in keys}
 
 HELP = ("left drag: orbit", "right / shift drag: pan", "= / -: zoom", "space: pause, . or n: step",
         "r: reset, p: save preset", "h: hide panel, Esc: quit")
+#: the same when the sketch owns the left button (a mouse callback or mouse.drive)
+HELP_SKETCH_MOUSE = ("left button: the sketch's", "right drag: orbit, shift+right: pan", "= / -: zoom",
+                     "space: pause, . or n: step", "r: reset, p: save preset", "h: hide panel, Esc: quit")
+#: the key list printed when the window opens and by `isoflow run --help`
+KEYS_TEXT = ("keys: left drag orbits (right drag when the sketch uses the mouse), right or shift drag pans, "
+             "= / - zoom, space pauses, . or n steps, r resets, p saves a preset, h hides the panel, Esc quits")
+
+
+def wrap(text: str, width_px: float, char_px: float = 7.0) -> list[str]:
+    """``text`` in lines that fit a panel ``width_px`` pixels wide (ImGui's default font is
+    about 7 pixels a character); a word longer than a line is cut."""
+    import textwrap
+    n = max(12, int(width_px / char_px) - 2)
+    return textwrap.wrap(str(text), n, break_long_words=True, break_on_hyphens=False) or [""]
+
+
+def next_choice(choices: Sequence, value) -> Any:
+    """The choice after ``value`` (the button of a choice Param cycles through them)."""
+    choices = tuple(choices)
+    i = choices.index(value) if value in choices else -1
+    return choices[(i + 1) % len(choices)]
 
 
 @dataclass
@@ -131,6 +153,9 @@ class InputController:
         self.pending_steps = 0
         self.show_panel = True
         self.quit = False
+        #: the sketch owns the left button: left drags go to it, the right button orbits,
+        #: shift + right pans
+        self.sketch_mouse = False
         self._drag: str | None = None
         self._last: tuple[float, float] | None = None
 
@@ -165,7 +190,12 @@ class InputController:
     def cursor(self, x: float, y: float, left: bool, right: bool, shift: bool = False) -> str | None:
         """Feed the cursor once per frame; returns ``"orbit"``, ``"pan"`` or None (what moved)."""
         want = None
-        if left and not shift:
+        if self.sketch_mouse:
+            if right:
+                want = "pan" if shift else "orbit"
+            elif left:
+                want = "sketch"
+        elif left and not shift:
             want = "orbit"
         elif right or (left and shift):
             want = "pan"
@@ -176,7 +206,7 @@ class InputController:
             self._drag = "panel" if self._in_panel(x, y) else want
             self._last = (x, y)
             return None
-        if self._drag == "panel":
+        if self._drag in ("panel", "sketch") or want == "sketch":
             return None
         self._drag = want
         lx, ly = self._last
@@ -220,7 +250,7 @@ class LiveWindow:
         sketch_dir: also search ``<sketch_dir>/shaders`` for shaders.
     """
 
-    PANEL = (0.0, 0.0, 0.34, 1.0)   # x, y (from the top), w, h as fractions of the window
+    PANEL = (0.0, 0.0, 0.26, 1.0)   # x, y (from the top), w, h as fractions of the window
 
     def __init__(self, width: int, height: int, *, title: str = "isoflow", controls: Sequence = (),
                  camera=None, on_reset: Callable[[], None] | None = None,
@@ -248,6 +278,7 @@ class LiveWindow:
         self.controller = InputController(self.camera, aspect=self.width / self.height,
                                           panel_rect=(x, 1.0 - y - h, w, h))
         self.message = ""
+        self.input = None               # the last poll's InputFrame (isoflow.interact)
         self._screenshot = None
         self.frame = 0
         self._t_last = time.perf_counter()
@@ -268,7 +299,16 @@ class LiveWindow:
         """Process this frame's keyboard and mouse input; returns the actions taken."""
         ti, win, ctl = self.ti, self.window, self.controller
         actions = []
-        for e in win.get_events(ti.ui.PRESS):
+        from ..interact import InputFrame
+        mouse_keys = (ti.ui.LMB, ti.ui.MMB, ti.ui.RMB)
+        pressed, released = [], []
+        for e in win.get_events():
+            if e.key in mouse_keys:
+                continue
+            if e.type == ti.ui.RELEASE:
+                released.append(e.key)
+                continue
+            pressed.append(e.key)
             a = ctl.key(e.key)
             if a is None:
                 continue
@@ -283,8 +323,11 @@ class LiveWindow:
             except Exception as ex:  # show it, keep the window alive
                 self.message = f"{type(ex).__name__}: {ex}"
         x, y = win.get_cursor_pos()
-        moved = ctl.cursor(x, y, win.is_pressed(ti.ui.LMB), win.is_pressed(ti.ui.RMB),
-                           win.is_pressed(ti.ui.SHIFT))
+        left, right = win.is_pressed(ti.ui.LMB), win.is_pressed(ti.ui.RMB)
+        moved = ctl.cursor(x, y, left, right, win.is_pressed(ti.ui.SHIFT))
+        # what the sketch sees (isoflow.interact): the left button only when it owns it
+        buttons = frozenset(b for b, on in (("left", left and ctl.sketch_mouse), ("right", right)) if on)
+        self.input = InputFrame(float(x), float(y), buttons, tuple(pressed), tuple(released), ctl._in_panel(x, y))
         if moved:
             actions.append(moved)
         if (not win.running or ctl.quit) and self.on_quit:
@@ -298,7 +341,8 @@ class LiveWindow:
                 g.text(status)
             g.text("paused" if self.paused else f"{self.fps:5.1f} fps")
             if self.message:
-                g.text(self.message)
+                for line in wrap(self.message, w * self.width):
+                    g.text(line)
             group = None
             for c in self.controls:
                 head, _, name = c.key.rpartition(".")
@@ -312,7 +356,7 @@ class LiveWindow:
                         c.set(new)
                 except (ParamError, RenderError) as e:
                     self.message = str(e)
-            for line in HELP:
+            for line in (HELP_SKETCH_MOUSE if self.controller.sketch_mouse else HELP):
                 g.text(line)
 
     @staticmethod
@@ -323,11 +367,10 @@ class LiveWindow:
         tag = f"##{c.key}"
         if kind == "checkbox":
             return bool(g.checkbox(label + tag, bool(old)))
-        if kind == "choice":
-            choices = spec[1]
-            i = choices.index(old) if old in choices else 0
-            j = g.slider_int(f"{label}: {choices[i]}{tag}", i, 0, len(choices) - 1)
-            return choices[int(j)]
+        if kind == "choice":     # a button showing the value; a click cycles to the next choice
+            if g.button(f"{label}: {old}{tag}"):
+                return next_choice(spec[1], old)
+            return None
         if kind == "slider_int":
             return int(g.slider_int(label + tag, int(old), spec[1], spec[2]))
         if kind == "slider_float":
