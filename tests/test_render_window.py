@@ -139,5 +139,7 @@ def test_live_window_when_a_display_exists(tmp_path, monkeypatch):
     finally:
         w.close()
     img = iio.imread(tmp_path / "shot.png")
-    assert img[img.shape[0] // 2, img.shape[1] // 2, 0] > 100       # the red particle at the centre
+    assert img.shape[:2] == (240, 320 + w.panel_px)                  # the image framed beside the panel
+    assert img[120, w.panel_px + 160, 0] > 100                        # the red particle at the image's centre
+    assert img[120, w.panel_px + 160, 1] < 100
     assert not (tmp_path / "imgui.ini").exists()

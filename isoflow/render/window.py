@@ -58,11 +58,12 @@ KEYS_TEXT = ("keys: left drag orbits (right drag when the sketch uses the mouse)
              "= / - zoom, space pauses, . or n steps, r resets, p saves a preset, h hides the panel, Esc quits")
 
 
-def wrap(text: str, width_px: float, char_px: float = 7.0) -> list[str]:
+def wrap(text: str, width_px: float, char_px: float = 8.0) -> list[str]:
     """``text`` in lines that fit a panel ``width_px`` pixels wide (ImGui's default font is
-    about 7 pixels a character); a word longer than a line is cut."""
+    about 7 pixels a character, 8 with spacing; the padding and scroll bar take ~30 px);
+    a word longer than a line is cut."""
     import textwrap
-    n = max(12, int(width_px / char_px) - 2)
+    n = max(12, int((width_px - 30) / char_px))
     return textwrap.wrap(str(text), n, break_long_words=True, break_on_hyphens=False) or [""]
 
 
@@ -250,7 +251,10 @@ class LiveWindow:
         sketch_dir: also search ``<sketch_dir>/shaders`` for shaders.
     """
 
-    PANEL = (0.0, 0.0, 0.26, 1.0)   # x, y (from the top), w, h as fractions of the window
+    #: the panel's width as a share of the image's width (at least PANEL_MIN_PX pixels); the
+    #: window is that much wider than the image, which is framed beside the panel
+    PANEL_SHARE = 0.25
+    PANEL_MIN_PX = 260
 
     def __init__(self, width: int, height: int, *, title: str = "isoflow", controls: Sequence = (),
                  camera=None, on_reset: Callable[[], None] | None = None,
@@ -261,24 +265,29 @@ class LiveWindow:
         from .camera import Camera
         from .raster import Renderer
         self.ti = ti
-        self.width, self.height = int(width), int(height)
+        self.width, self.height = int(width), int(height)            # the image (what sketches see)
+        self.panel_px = max(self.PANEL_MIN_PX, int(round(self.PANEL_SHARE * self.width)))
+        self.window_width = self.width + self.panel_px
         self.camera = camera if camera is not None else Camera()
         self.controls = as_controls(controls)
         self.on_reset, self.on_save_preset, self.on_quit = on_reset, on_save_preset, on_quit
         from .ggui import _ImguiIniGuard
         self._ini = _ImguiIniGuard()
         try:
-            self.window = ti.ui.Window(title, (self.width, self.height), vsync=vsync, show_window=True)
+            self.window = ti.ui.Window(title, (self.window_width, self.height), vsync=vsync, show_window=True)
         except Exception as e:
             raise RenderError(f"cannot open the window: {e}") from None
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
         self.renderer = Renderer(self.width, self.height, sketch_dir=sketch_dir)
-        x, y, w, h = self.PANEL
-        self.controller = InputController(self.camera, aspect=self.width / self.height,
-                                          panel_rect=(x, 1.0 - y - h, w, h))
+        self._framed = ti.Vector.field(3, ti.f32, (self.window_width, self.height))
+        pw = self.panel_px / self.window_width
+        self.PANEL = (0.0, 0.0, pw, 1.0)   # x, y (from the top), w, h as fractions of the window
+        self.controller = InputController(self.camera, aspect=self.window_width / self.height,
+                                          panel_rect=(0.0, 0.0, pw, 1.0))
         self.message = ""
         self.input = None               # the last poll's InputFrame (isoflow.interact)
+        self._held: set[str] = set()    # keys pressed and not yet seen released
         self._screenshot = None
         self.frame = 0
         self._t_last = time.perf_counter()
@@ -301,14 +310,17 @@ class LiveWindow:
         actions = []
         from ..interact import InputFrame
         mouse_keys = (ti.ui.LMB, ti.ui.MMB, ti.ui.RMB)
-        pressed, released = [], []
-        for e in win.get_events():
+        pressed = []
+        # GGUI's events carry only the key (no press/release type), and asking for presses
+        # drops the releases: a key held since an earlier poll is released when it no longer
+        # reads as pressed
+        released = [k for k in self._held if not self._is_pressed(k)]
+        self._held.difference_update(released)
+        for e in win.get_events(ti.ui.PRESS):
             if e.key in mouse_keys:
                 continue
-            if e.type == ti.ui.RELEASE:
-                released.append(e.key)
-                continue
             pressed.append(e.key)
+            self._held.add(e.key)
             a = ctl.key(e.key)
             if a is None:
                 continue
@@ -327,12 +339,19 @@ class LiveWindow:
         moved = ctl.cursor(x, y, left, right, win.is_pressed(ti.ui.SHIFT))
         # what the sketch sees (isoflow.interact): the left button only when it owns it
         buttons = frozenset(b for b, on in (("left", left and ctl.sketch_mouse), ("right", right)) if on)
-        self.input = InputFrame(float(x), float(y), buttons, tuple(pressed), tuple(released), ctl._in_panel(x, y))
+        u = (float(x) * self.window_width - self.panel_px) / self.width     # on the image, beside the panel
+        self.input = InputFrame(u, float(y), buttons, tuple(pressed), tuple(released), ctl._in_panel(x, y))
         if moved:
             actions.append(moved)
         if (not win.running or ctl.quit) and self.on_quit:
             self.on_quit()
         return actions
+
+    def _is_pressed(self, key: str) -> bool:
+        try:
+            return bool(self.window.is_pressed(key))
+        except Exception:   # a key GGUI cannot query: treat it as released
+            return False
 
     def _panel(self, settings, status: str) -> None:
         x, y, w, h = self.PANEL
@@ -341,7 +360,7 @@ class LiveWindow:
                 g.text(status)
             g.text("paused" if self.paused else f"{self.fps:5.1f} fps")
             if self.message:
-                for line in wrap(self.message, w * self.width):
+                for line in wrap(self.message, self.panel_px):
                     g.text(line)
             group = None
             for c in self.controls:
@@ -386,7 +405,10 @@ class LiveWindow:
     def show(self, drawlist, settings, status: str = "") -> None:
         """Render ``drawlist`` with this window's camera, draw the panel, present."""
         self.renderer.render(drawlist, self.camera, settings)
-        self.canvas.set_image(self.renderer.image)
+        bg = settings.background
+        from .framing import frame_beside
+        frame_beside(self._framed, self.renderer.image, self.panel_px, bg[0], bg[1], bg[2])
+        self.canvas.set_image(self._framed)
         if self.controller.show_panel:
             self._panel(settings, status)
         if self._screenshot is not None:   # GGUI saves the frame being built: before show()
