@@ -5,6 +5,7 @@ not fixed here: it lives in stage.py.)
 """
 import errno
 import os
+import re
 import signal
 import tomllib
 from pathlib import Path
@@ -263,3 +264,29 @@ def test_sys_exit_in_draw_is_an_error_and_leaves_nothing(capsys, tmp_path, dots)
         p = tmp_path / "exits.py"
         p.write_text(SKETCH.replace("        self.dots = self.swarm", "        sys.exit(3)\n        self.dots = self.swarm"))
         Runner(str(p))
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 300 kB tmpfs (root only; skipped where mounting is not allowed)."""
+    import subprocess
+    d = tmp_path / "small"
+    d.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(d)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", str(d)], capture_output=True)
+
+
+@pytest.mark.parametrize("out, last", [
+    ("v.mp4", "isoflow: error: ffmpeg failed to finish {d}/v.mp4: no space left on device"),
+    ("v.gif", "isoflow: error: ffmpeg failed to finish {d}/v.gif: no space left on device"),
+    ("fr/", "isoflow: error: cannot write {d}/fr/frame_0000N.png: No space left on device")])
+def test_a_really_full_disk(capsys, small_disk, out, last):
+    """Defect 12 on a real full file system (ffmpeg may even exit 0 when it cannot finish the file)."""
+    rc, _, line = run(capsys, "render", "--frames", "60", "--size", "640x480", "-q", "-o", f"{small_disk}/{out}")
+    assert rc == 1 and re.sub(r"frame_0000\d", "frame_0000N", line) == last.format(d=small_disk)
+    assert list(small_disk.iterdir()) == []                   # nothing half-written left

@@ -200,7 +200,19 @@ class VideoWriter:
             raise RenderError(self._failure("failed to finish", e)) from None
         self.closed = True
         if not self.tmp_path.exists() or self.tmp_path.stat().st_size == 0:
+            self._discard()
             raise RenderError(f"ffmpeg wrote nothing for {self.path}")
+        if self._disk_low():
+            # ffmpeg may end without an error when the disk fills while it finishes the file
+            # ("Error closing file: No space left on device"): count what it wrote
+            import imageio_ffmpeg
+            try:
+                got = imageio_ffmpeg.count_frames_and_secs(str(self.tmp_path))[0]
+            except Exception:
+                got = -1
+            if got != self.frames:
+                self._discard()
+                raise RenderError(f"ffmpeg failed to finish {self.path}: no space left on device")
         try:  # mkstemp made it private (0600); give it the permissions a normal file gets
             um = os.umask(0)
             os.umask(um)
@@ -210,17 +222,19 @@ class VideoWriter:
         os.replace(self.tmp_path, self.path)
         return self.path
 
+    def _disk_low(self) -> bool:
+        """Less room left beside the video than one more uncompressed frame, or 1 MB."""
+        import shutil
+        try:
+            return shutil.disk_usage(self.path.parent).free < max(1 << 20, 4 * self.width * self.height)
+        except OSError:
+            return False
+
     def _failure(self, doing: str, e: BaseException) -> str:
         """The message for ffmpeg's failure: a full disk says so (ffmpeg's own exit shows
         here only as a broken pipe), else ffmpeg's message on one line."""
         import errno
-        import shutil
-        full = isinstance(e, OSError) and e.errno == errno.ENOSPC
-        try:
-            full = full or shutil.disk_usage(self.path.parent).free < max(1 << 20, 4 * self.width * self.height)
-        except OSError:
-            pass
-        if full:
+        if isinstance(e, OSError) and e.errno == errno.ENOSPC or self._disk_low():
             return f"ffmpeg {doing} {self.path}: no space left on device"
         text = " ".join(str(e).split())
         return f"ffmpeg {doing} {self.path}: {text[:300]}"
@@ -293,9 +307,11 @@ class PngSequenceWriter:
             raise RenderError(f"{self.pattern}: write() after close()/abort()")
         a = _check_frame(frame, self.width, self.height)
         name = self.name_pattern % self.index
-        try:
+        data = iio.imwrite("<bytes>", a, extension=".png")   # encoded here, written by us: a failed
+        try:                                                  # write leaves no half-closed imageio file
             with _hold_sigint():
-                iio.imwrite(self.stage.path(name), a, extension=".png")
+                with open(self.stage.path(name), "wb") as fh:
+                    fh.write(data)
         except OSError as e:
             raise RenderError(f"cannot write {self.stage.final(name)}: {_os_reason(e)}") from None
         self.index += 1
