@@ -290,3 +290,24 @@ def test_a_really_full_disk(capsys, small_disk, out, last):
     rc, _, line = run(capsys, "render", "--frames", "60", "--size", "640x480", "-q", "-o", f"{small_disk}/{out}")
     assert rc == 1 and re.sub(r"frame_0000\d", "frame_0000N", line) == last.format(d=small_disk)
     assert list(small_disk.iterdir()) == []                   # nothing half-written left
+
+
+def test_density_shader_compares_with_the_fluids_rest_density():
+    """Defect 8: the density shader's default reference is the fluid's rho0, not the swarm's 1000."""
+    from isoflow import Stage, behaviors as b
+    from isoflow.render import Camera, DrawList, RenderSettings, Renderer
+    st = Stage()
+    s = st.swarm("f", 20, space=None)
+    s.add_points(np.random.default_rng(1).uniform(-0.5, 0.5, (20, 3)), size=0.15)
+    s.behave(b.Fluid(smoothing=0.3, rest_density=2.7))
+    s.set("density", np.full(20, 2.7 * 1.02))                     # 2% compressed
+    assert s.rest_density == 1000.0 and s.reference_density() == pytest.approx(2.7)
+    r = Renderer(64, 48)
+    cam = Camera(position=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0))
+    images = []
+    for ref in (0.0, 2.7, 1000.0):                                # 0 = the default: the swarm's reference
+        dl = DrawList()
+        dl.particles(s, "density", {"rest_density": ref})
+        r.render(dl, cam, RenderSettings(width=64, height=48, shader="density"))
+        images.append(r.to_numpy().copy())
+    assert np.array_equal(images[0], images[1]) and not np.array_equal(images[0], images[2])

@@ -221,3 +221,31 @@ def test_long_messages_wrap_and_the_keys_are_listed(session, capsys):
     assert main(["run", "--help"]) == 0
     out = " ".join(capsys.readouterr().out.split())
     assert "space pauses" in out and "h hides the panel, Esc quits" in out
+
+
+def test_module_function_sketches_get_callbacks_too(tmp_path):
+    p = tmp_path / "funcs.py"
+    p.write_text('''\
+"""Module functions."""
+events = []
+
+
+def setup(s):
+    s.dots = s.swarm("dots", 4, space=None)
+    s.dots.add_points([(0.0, 0.0, 0.0)])
+
+
+def mouse_pressed(s):
+    events.append(("pressed", s.mouse.button))
+
+
+def key_pressed(s, key):
+    events.append(("key", key))
+''')
+    run = Runner(str(p), overrides={"render.width": 40, "render.height": 30})
+    sk = run.sketch
+    assert wants_mouse(sk)
+    cam = sk.camera
+    assert dispatch(sk, InputFrame(0.5, 0.5, frozenset({"left"}), pressed_keys=("q",)), cam, 40, 30) == \
+        ["key_pressed", "mouse_pressed"]
+    assert sk._module.events == [("key", "q"), ("pressed", "left")]
