@@ -90,7 +90,7 @@ def check_swarm(name: str, capacity: int, rows: dict) -> None:
     check(f"swarm {name!r} with capacity = {cap:,}", need, f"lower its capacity{fit}")
 
 
-def check_frame(width: int, height: int, backend: str) -> None:
+def check_frame(width: int, height: int, backend: str,
+                fix: str = "render smaller (e.g. --size 3840x2160) or with --backend raster") -> None:
     need = int(width) * int(height) * BYTES_PER_PIXEL.get(backend, 80)
-    check(f"a {int(width)}x{int(height)} frame (render.width, render.height; backend {backend})", need,
-          "render smaller (e.g. --size 3840x2160) or with --backend raster")
+    check(f"a {int(width)}x{int(height)} frame (render.width, render.height; backend {backend})", need, fix)

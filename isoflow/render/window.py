@@ -268,6 +268,8 @@ class LiveWindow:
         self.width, self.height = int(width), int(height)            # the image (what sketches see)
         self.panel_px = max(self.PANEL_MIN_PX, int(round(self.PANEL_SHARE * self.width)))
         self.window_width = self.width + self.panel_px
+        from ..memory import check_frame
+        check_frame(self.window_width, self.height, "ggui", "open a smaller window (--size 1280x720)")
         self.camera = camera if camera is not None else Camera()
         self.controls = as_controls(controls)
         self.on_reset, self.on_save_preset, self.on_quit = on_reset, on_save_preset, on_quit
