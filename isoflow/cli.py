@@ -25,6 +25,19 @@ def _size(text: str):
     return int(m.group(1)), int(m.group(2))
 
 
+SEED_MAX = 2 ** 31 - 1     # Taichi's random_seed is a 32-bit int
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{v} is outside [0, {SEED_MAX}]")
+    return v
+
+
 def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("sketch", nargs="?" if sketch_optional else None, default=None,
                    help="sketch name under sketches/ or a path (default: the preset's sketch, else two_drops)")
@@ -32,7 +45,7 @@ def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("--set", "-s", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter (repeatable), e.g. --set render.shader=velocity")
     p.add_argument("--arch", default=None, help="Taichi backend: cpu (default), gpu, cuda, vulkan, metal, opengl")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help=f"random seed in [0, {SEED_MAX}] (default 0)")
     _traceback_flag(p)
 
 
@@ -54,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="isoflow", description="Swarms and SPH fluids: sketches, presets, video.",
                                  epilog=EPILOG)
     ap.add_argument("--traceback", action="store_true", help="show Python tracebacks of errors")
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"isoflow {__version__}")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
 
     r = sub.add_parser("render", help="render a sketch off-screen to MP4 or PNGs", epilog=EPILOG)
@@ -71,8 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _io_flags(r, render=True)
 
+    from .render.window import KEYS_TEXT
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
-                       epilog=EPILOG)
+                       epilog=f"{KEYS_TEXT}. {EPILOG}")
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
     _io_flags(w, render=False)
@@ -98,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .sweep import add_parser as add_sweep_parser
     add_sweep_parser(sub)
+    nw = sub.add_parser("new", help="write a commented sketch and a preset into the working folder")
+    nw.add_argument("name", help="the new sketch's name (sketches/NAME.py, presets/NAME.toml)")
+    nw.add_argument("--force", action="store_true", help="overwrite existing files")
+    _traceback_flag(nw)
 
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
@@ -125,23 +145,45 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if not args.verb:
         ap.print_help(sys.stderr)
-        print("isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+        print("isoflow: error: no verb given (render, run, new, sketches, presets, preset, params, shaders, "
               "bench, doctor)", file=sys.stderr)
         return 2
     try:
         return _dispatch(args, ap)
-    except KeyboardInterrupt:
-        print("isoflow: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", 2)
+        print(f"isoflow: interrupted{_signal_name(signum)}", file=sys.stderr)
+        return 128 + signum
     except IsoflowError as e:
         if getattr(args, "traceback", False):
             traceback.print_exc()
         print(f"isoflow: error: {_one_line(str(e))}", file=sys.stderr)
-        return 1
+        from .errors import UsageError
+        return 2 if isinstance(e, UsageError) else 1
     except Exception as e:  # a bug: show where, then the one-line cause
         traceback.print_exc()
         print(f"isoflow: internal error: {type(e).__name__}: {_one_line(str(e))}", file=sys.stderr)
         return 1
+
+
+def summary(res, fps: float) -> str:
+    """``wrote renders/x.mp4 (360 frames, 12.0 s of video at 30 fps; rendered in 41.3 s)``:
+    the video's length and the wall time."""
+    from .render import output_kind
+    of = "of video " if output_kind(res.path) == "video" else ""
+    return (f"wrote {res.path} ({res.frames} frames, {res.frames / fps:.1f} s {of}at {fps:g} fps; "
+            f"rendered in {res.seconds:.1f} s)")
+
+
+def _signal_name(signum: int) -> str:
+    """`` by SIGTERM`` for a signal other than Ctrl-C's SIGINT, else nothing."""
+    import signal
+    if not signum or signum == signal.SIGINT:
+        return ""
+    try:
+        return f" by {signal.Signals(signum).name}"
+    except ValueError:
+        return f" by signal {signum}"
 
 
 def _one_line(text: str) -> str:
@@ -192,20 +234,26 @@ def _dispatch(args, ap) -> int:
     if v == "render":
         _init(args)
         from .output import render_to_file
-        run = _runner(args)
-        with _io(run, args, realtime=False) as adapters:
-            res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
-                                 adapters=adapters)
+        from .errors import raise_on_signals
+        restore = raise_on_signals()        # SIGTERM, SIGHUP: like Ctrl-C
+        try:
+            run = _runner(args)
+            with _io(run, args, realtime=False) as adapters:
+                res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
+                                     adapters=adapters)
+        finally:
+            restore()
         if res.interrupted:
+            by = _signal_name(res.signum)
             if res.path is None:
-                print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)
+                print(f"isoflow: interrupted{by} before the first frame was done; nothing written", file=sys.stderr)
             else:
                 from .render import output_kind
                 what = "a valid, shorter video" if output_kind(res.path) == "video" else "PNG frames"
-                print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path} ({what})",
+                print(f"isoflow: interrupted{by}: wrote {res.frames} frames to {res.path} ({what})",
                       file=sys.stderr)
-            return 130
-        print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
+            return 128 + (res.signum or 2)
+        print(summary(res, run.sketch.render.fps))
         return 0
     if v == "run":
         _init(args)
@@ -223,7 +271,7 @@ def _dispatch(args, ap) -> int:
         return 0
     if v == "presets":
         from . import presets as pr
-        from .runner import available, resolve_sketch
+        from .runner import available, resolve_preset_sketch, resolve_sketch
         want = resolve_sketch(args.sketch) if args.sketch else None
         for name, path in available("presets", ".toml").items():
             try:
@@ -233,7 +281,7 @@ def _dispatch(args, ap) -> int:
                 continue
             if want is not None:
                 try:
-                    mine = resolve_sketch(p.sketch, relative_to=p.path.parent) if p.sketch else None
+                    mine = resolve_preset_sketch(p.sketch, p.path) if p.sketch else None
                 except IsoflowError:
                     mine = None
                 if mine != want:
@@ -265,6 +313,12 @@ def _dispatch(args, ap) -> int:
     if v == "sweep":
         from . import sweep
         return sweep.main(args)
+    if v == "new":
+        from .new import create
+        sketch, preset = create(args.name, force=args.force)
+        print(f"wrote {sketch} and {preset}; render it: isoflow render {args.name} "
+              f"(or --preset {args.name}), watch it: isoflow run {args.name}")
+        return 0
     if v == "bench":
         from . import bench
         return bench.main(args)

@@ -3,7 +3,7 @@
 A preset names its sketch and sets parameter values by key path. Top-level
 keys (before any table) are the sketch's own parameters; tables hold the rest::
 
-    sketch = "two_drops"            # a sketch name under sketches/, or a path
+    sketch = "two_drops"            # a sketch by name (never a path: a preset runs no file)
     description = "Standard pressure: the drops splash (seed figure 5)."
     stiffness = 0.1013              # a sketch Param
 
@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from .errors import ParamError, PresetError
+from .errors import ParamError, PresetError, UsageError
 from .params import Param, close_names, did_you_mean
 
 META = ("sketch", "description")
@@ -101,7 +101,7 @@ def load(path: str | os.PathLike) -> Preset:
     _flatten(data, "", flat, str(p))
     sketch = flat.pop("sketch", None)
     if sketch is not None and not isinstance(sketch, str):
-        raise PresetError(f"{p}: sketch = {sketch!r} must be a string (a sketch name or path)")
+        raise PresetError(f"{p}: sketch = {sketch!r} must be a string (a sketch name)")
     desc = flat.pop("description", "")
     if not isinstance(desc, str):
         raise PresetError(f"{p}: description must be a string")
@@ -113,11 +113,11 @@ def parse_sets(items: Iterable[str]) -> dict[str, str]:
     out = {}
     for item in items or ():
         if "=" not in item:
-            raise PresetError(f"--set {item!r}: expected key=value (e.g. --set render.shader=velocity)")
+            raise UsageError(f"--set {item!r}: expected key=value (e.g. --set render.shader=velocity)")
         k, v = item.split("=", 1)
         k = k.strip()
         if not k:
-            raise PresetError(f"--set {item!r}: the key is empty")
+            raise UsageError(f"--set {item!r}: the key is empty")
         out[k] = v
     return out
 

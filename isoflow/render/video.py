@@ -5,6 +5,7 @@
 * ``*.mp4``, ``*.m4v``, ``*.mov``: :class:`VideoWriter`, H.264 (libx264) in
   ``yuv420p`` with ``+faststart``, which plays in browsers and QuickTime. yuv420p
   needs an even width and height; odd sizes raise :class:`RenderError` up front.
+  ``*.webm``: VP9 (libvpx-vp9), yuv420p too; ``*.gif``: an animated GIF, any size.
 * a folder (an existing directory, a path ending in ``/``, or a path without a
   suffix): PNG files ``frame_00000.png``, ``frame_00001.png``, ... inside it;
 * a pattern such as ``out/frame_%04d.png``: PNG files numbered by the pattern.
@@ -12,7 +13,10 @@
 Nothing half-written is left behind. The video goes to a hidden temporary file
 in the destination folder (``.<name>.<random>.partial.mp4``) that is moved into
 place only by a successful :meth:`VideoWriter.close`; :meth:`~VideoWriter.abort`
-deletes it. Each PNG is written to a temporary name and renamed.
+deletes it. PNG frames go to a hidden folder inside the destination folder and
+are moved into place together when the render ends (:mod:`.staging`); frames of an
+earlier render there that this one did not write again are removed then, and a
+failed render leaves the earlier frames untouched.
 
 Ctrl-C: imageio-ffmpeg starts ffmpeg in its own process group, so the
 interrupt reaches Python only; :meth:`VideoWriter.write` holds the interrupt back
@@ -36,36 +40,61 @@ import numpy as np
 
 from ..errors import RenderError
 from .settings import check_even
+from .staging import StagedFolder, pattern_regex
 
-VIDEO_EXTS = (".mp4", ".m4v", ".mov")
+VIDEO_EXTS = (".mp4", ".m4v", ".mov", ".webm", ".gif")
+#: formats without yuv420p's even-size rule
+ANY_SIZE_EXTS = (".gif",)
 IMAGE_EXTS = (".png",)
 _PATTERN = re.compile(r"%0?\d*d")
 
 
 @contextmanager
 def _hold_sigint():
-    """Defer one SIGINT until the block ends (main thread only); a second one interrupts at once."""
+    """Defer SIGINT (and SIGTERM, SIGHUP where a Python handler is set for them, as
+    ``isoflow render`` does) until the block ends, main thread only; a second signal
+    interrupts at once. At the end the held signal's own handler runs (and raises)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     got = []
-    old = signal.getsignal(signal.SIGINT)
+    sigs = [signal.SIGINT] + [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    olds = {}
 
     def handler(signum, frame):
         got.append(signum)
-        signal.signal(signal.SIGINT, old if callable(old) else signal.default_int_handler)
+        for sg, h in olds.items():
+            signal.signal(sg, h)
 
     try:
-        signal.signal(signal.SIGINT, handler)
+        for sg in sigs:
+            h = signal.getsignal(sg)
+            if sg == signal.SIGINT and not callable(h):
+                h = signal.default_int_handler
+            elif not callable(h):
+                continue
+            olds[sg] = signal.getsignal(sg)
+            signal.signal(sg, handler)
     except (ValueError, TypeError):  # not allowed here: run unprotected
+        for sg, h in olds.items():
+            signal.signal(sg, h)
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sg, h in olds.items():
+            signal.signal(sg, h)
     if got:
+        h = olds.get(got[0])
+        if callable(h) and h is not signal.default_int_handler:
+            h(got[0], None)
         raise KeyboardInterrupt
+
+
+def _os_reason(e: OSError) -> str:
+    """An OSError's reason alone (``No space left on device``), without the errno prefix."""
+    return e.strerror or str(e)
 
 
 def _check_frame(frame: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -79,12 +108,16 @@ def _check_frame(frame: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 class VideoWriter:
-    """H.264 MP4 writer. ``write(frame)`` takes ``uint8 (height, width, 3)`` rows top-first.
+    """Video writer through imageio-ffmpeg. ``write(frame)`` takes ``uint8 (height, width, 3)``
+    rows top-first. The extension picks the format: ``.mp4``/``.m4v``/``.mov`` H.264 (yuv420p),
+    ``.webm`` VP9 (yuv420p, constant quality), ``.gif`` an animated GIF with one palette made
+    from all frames (ffmpeg's palettegen/paletteuse; any size).
 
     Args:
-        path: destination (.mp4, .m4v or .mov); its folder is created if needed.
-        crf: x264 constant rate factor (0 lossless .. 51 worst; 18 looks lossless).
-        preset: x264 speed preset.
+        path: destination; its folder is created if needed.
+        crf: constant rate factor (H.264: 0 lossless .. 51 worst, 18 looks lossless; VP9 gets
+            ``crf + 13``, its scale's equivalent; unused by GIF).
+        preset: x264 speed preset (H.264 only).
     """
 
     def __init__(self, path, width: int, height: int, fps: float = 30, *, crf: int = 18,
@@ -94,26 +127,39 @@ class VideoWriter:
         if self.path.suffix.lower() not in VIDEO_EXTS:
             raise RenderError(f"{self.path}: a video needs one of the extensions {', '.join(VIDEO_EXTS)}")
         self.width, self.height, self.fps = int(width), int(height), fps
-        check_even(self.width, self.height)
+        ext = self.path.suffix.lower()
+        if ext not in ANY_SIZE_EXTS:
+            check_even(self.width, self.height)
         if not 0 <= int(crf) <= 51:
             raise RenderError(f"render.crf = {crf}: must be in [0, 51]")
+        bad = next((p for p in self.path.parents if p.exists() and not p.is_dir()), None)
+        if bad is not None:
+            raise RenderError(f"cannot write the video {self.path}: {bad} is a file, not a folder")
+        if self.path.is_dir():
+            raise RenderError(f"cannot write the video {self.path}: it is a folder")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".partial" + self.path.suffix,
                                        dir=self.path.parent)
             os.close(fd)
         except OSError as e:
-            raise RenderError(f"cannot write the video {self.path}: {e}") from None
+            raise RenderError(f"cannot write the video {self.path}: {_os_reason(e)}") from None
         self.tmp_path = Path(tmp)
         self.frames = 0
         self.closed = False
-        out = ["-preset", str(preset), "-crf", str(int(crf)), "-movflags", "+faststart"]
-        if self.path.suffix.lower() == ".mov":
-            out += ["-f", "mov"]
+        codec, pix = "libx264", "yuv420p"
+        if ext == ".webm":
+            codec = "libvpx-vp9"
+            out = ["-crf", str(min(63, int(crf) + 13)), "-b:v", "0", "-row-mt", "1", "-f", "webm"]
+        elif ext == ".gif":
+            codec, pix = "gif", "pal8"
+            out = ["-filter_complex", "split[a][b];[a]palettegen=stats_mode=diff[p];[b][p]paletteuse",
+                   "-f", "gif"]
         else:
-            out += ["-f", "mp4"]
+            out = ["-preset", str(preset), "-crf", str(int(crf)), "-movflags", "+faststart",
+                   "-f", "mov" if ext == ".mov" else "mp4"]
         self._gen = imageio_ffmpeg.write_frames(str(self.tmp_path), (self.width, self.height), fps=fps,
-                                                codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                                codec=codec, pix_fmt_in="rgb24", pix_fmt_out=pix,
                                                 quality=None, macro_block_size=1, ffmpeg_log_level="error",
                                                 output_params=out)
         try:
@@ -133,7 +179,7 @@ class VideoWriter:
                 self._gen.send(a)
             except (OSError, StopIteration) as e:
                 self.abort()
-                raise RenderError(f"ffmpeg stopped while writing {self.path}: {e}") from None
+                raise RenderError(self._failure("stopped while writing", e)) from None
             self.frames += 1
 
     def close(self) -> Path:
@@ -151,10 +197,22 @@ class VideoWriter:
             raise
         except Exception as e:
             self._discard()
-            raise RenderError(f"ffmpeg failed to finish {self.path}: {e}") from None
+            raise RenderError(self._failure("failed to finish", e)) from None
         self.closed = True
         if not self.tmp_path.exists() or self.tmp_path.stat().st_size == 0:
+            self._discard()
             raise RenderError(f"ffmpeg wrote nothing for {self.path}")
+        if self._disk_low():
+            # ffmpeg may end without an error when the disk fills while it finishes the file
+            # ("Error closing file: No space left on device"): count what it wrote
+            import imageio_ffmpeg
+            try:
+                got = imageio_ffmpeg.count_frames_and_secs(str(self.tmp_path))[0]
+            except Exception:
+                got = -1
+            if got != self.frames:
+                self._discard()
+                raise RenderError(f"ffmpeg failed to finish {self.path}: no space left on device")
         try:  # mkstemp made it private (0600); give it the permissions a normal file gets
             um = os.umask(0)
             os.umask(um)
@@ -163,6 +221,23 @@ class VideoWriter:
             pass
         os.replace(self.tmp_path, self.path)
         return self.path
+
+    def _disk_low(self) -> bool:
+        """Less room left beside the video than one more uncompressed frame, or 1 MB."""
+        import shutil
+        try:
+            return shutil.disk_usage(self.path.parent).free < max(1 << 20, 4 * self.width * self.height)
+        except OSError:
+            return False
+
+    def _failure(self, doing: str, e: BaseException) -> str:
+        """The message for ffmpeg's failure: a full disk says so (ffmpeg's own exit shows
+        here only as a broken pipe), else ffmpeg's message on one line."""
+        import errno
+        if isinstance(e, OSError) and e.errno == errno.ENOSPC or self._disk_low():
+            return f"ffmpeg {doing} {self.path}: no space left on device"
+        text = " ".join(str(e).split())
+        return f"ffmpeg {doing} {self.path}: {text[:300]}"
 
     def _discard(self) -> None:
         self.closed = True
@@ -216,10 +291,9 @@ class PngSequenceWriter:
         except (TypeError, ValueError):
             raise RenderError(f"{target}: a PNG pattern needs exactly one %d field (frame_%04d.png)") from None
         self.folder = Path(self.pattern % 0).parent
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise RenderError(f"cannot create the folder {self.folder}: {e}") from None
+        name = Path(self.pattern).name
+        self.stage = StagedFolder(self.folder, pattern_regex(name), "PNG frames")
+        self.name_pattern = name
         self.width, self.height = int(width), int(height)
         self.index = int(start)
         self.frames = 0
@@ -232,30 +306,29 @@ class PngSequenceWriter:
         if self.closed:
             raise RenderError(f"{self.pattern}: write() after close()/abort()")
         a = _check_frame(frame, self.width, self.height)
-        dest = Path(self.pattern % self.index)
-        tmp = dest.with_name(f".{dest.name}.partial.png")
-        try:
+        name = self.name_pattern % self.index
+        data = iio.imwrite("<bytes>", a, extension=".png")   # encoded here, written by us: a failed
+        try:                                                  # write leaves no half-closed imageio file
             with _hold_sigint():
-                iio.imwrite(tmp, a, extension=".png")
-                os.replace(tmp, dest)
+                with open(self.stage.path(name), "wb") as fh:
+                    fh.write(data)
         except OSError as e:
-            raise RenderError(f"cannot write {dest}: {e}") from None
-        self.written.append(dest)
+            raise RenderError(f"cannot write {self.stage.final(name)}: {_os_reason(e)}") from None
         self.index += 1
         self.frames += 1
 
     def close(self) -> Path:
-        self.closed = True
+        """Move the frames into the folder together; the frames of an earlier render there
+        that this one did not write again are removed (:class:`StagedFolder`)."""
+        if not self.closed:
+            self.closed = True
+            self.written = self.stage.commit()
         return self.folder
 
     def abort(self) -> None:
-        """Delete the frames this writer wrote."""
+        """Delete the frames this writer wrote; an earlier render's frames stay untouched."""
         self.closed = True
-        for p in self.written:
-            try:
-                p.unlink()
-            except FileNotFoundError:
-                pass
+        self.stage.abort()
 
     def __enter__(self):
         return self

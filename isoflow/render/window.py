@@ -14,6 +14,7 @@ right drag, shift+drag pan
 space                  pause / resume
 . or n                 one step while paused
 r                      reset (the runner re-runs setup())
+(a choice parameter)   its button cycles through the choices
 p                      save the current parameters as a preset
 h                      hide / show the panel
 Escape                 quit
@@ -50,6 +51,29 @@ _KEY_TO_ACTION = {k: a for a, keys in KEYMAP.items() for k in keys}
 
 HELP = ("left drag: orbit", "right / shift drag: pan", "= / -: zoom", "space: pause, . or n: step",
         "r: reset, p: save preset", "m: MIDI learn (last slider)", "h: hide panel, Esc: quit")
+#: the same when the sketch owns the left button (a mouse callback or mouse.drive)
+HELP_SKETCH_MOUSE = ("left button: the sketch's", "right drag: orbit, shift+right: pan", "= / -: zoom",
+                     "space: pause, . or n: step", "r: reset, p: save preset", "m: MIDI learn (last slider)",
+                     "h: hide panel, Esc: quit")
+#: the key list printed when the window opens and by `isoflow run --help`
+KEYS_TEXT = ("keys: left drag orbits (right drag when the sketch uses the mouse), right or shift drag pans, "
+             "= / - zoom, space pauses, . or n steps, r resets, p saves a preset, m learns a MIDI CC, h hides the panel, Esc quits")
+
+
+def wrap(text: str, width_px: float, char_px: float = 8.0) -> list[str]:
+    """``text`` in lines that fit a panel ``width_px`` pixels wide (ImGui's default font is
+    about 7 pixels a character, 8 with spacing; the padding and scroll bar take ~30 px);
+    a word longer than a line is cut."""
+    import textwrap
+    n = max(12, int((width_px - 30) / char_px))
+    return textwrap.wrap(str(text), n, break_long_words=True, break_on_hyphens=False) or [""]
+
+
+def next_choice(choices: Sequence, value) -> Any:
+    """The choice after ``value`` (the button of a choice Param cycles through them)."""
+    choices = tuple(choices)
+    i = choices.index(value) if value in choices else -1
+    return choices[(i + 1) % len(choices)]
 
 
 @dataclass
@@ -132,6 +156,9 @@ class InputController:
         self.pending_steps = 0
         self.show_panel = True
         self.quit = False
+        #: the sketch owns the left button: left drags go to it, the right button orbits,
+        #: shift + right pans
+        self.sketch_mouse = False
         self._drag: str | None = None
         self._last: tuple[float, float] | None = None
 
@@ -166,7 +193,12 @@ class InputController:
     def cursor(self, x: float, y: float, left: bool, right: bool, shift: bool = False) -> str | None:
         """Feed the cursor once per frame; returns ``"orbit"``, ``"pan"`` or None (what moved)."""
         want = None
-        if left and not shift:
+        if self.sketch_mouse:
+            if right:
+                want = "pan" if shift else "orbit"
+            elif left:
+                want = "sketch"
+        elif left and not shift:
             want = "orbit"
         elif right or (left and shift):
             want = "pan"
@@ -177,7 +209,7 @@ class InputController:
             self._drag = "panel" if self._in_panel(x, y) else want
             self._last = (x, y)
             return None
-        if self._drag == "panel":
+        if self._drag in ("panel", "sketch") or want == "sketch":
             return None
         self._drag = want
         lx, ly = self._last
@@ -221,7 +253,10 @@ class LiveWindow:
         sketch_dir: also search ``<sketch_dir>/shaders`` for shaders.
     """
 
-    PANEL = (0.0, 0.0, 0.34, 1.0)   # x, y (from the top), w, h as fractions of the window
+    #: the panel's width as a share of the image's width (at least PANEL_MIN_PX pixels); the
+    #: window is that much wider than the image, which is framed beside the panel
+    PANEL_SHARE = 0.25
+    PANEL_MIN_PX = 260
 
     def __init__(self, width: int, height: int, *, title: str = "isoflow", controls: Sequence = (),
                  camera=None, on_reset: Callable[[], None] | None = None,
@@ -232,23 +267,31 @@ class LiveWindow:
         from .camera import Camera
         from .raster import Renderer
         self.ti = ti
-        self.width, self.height = int(width), int(height)
+        self.width, self.height = int(width), int(height)            # the image (what sketches see)
+        self.panel_px = max(self.PANEL_MIN_PX, int(round(self.PANEL_SHARE * self.width)))
+        self.window_width = self.width + self.panel_px
+        from ..memory import check_frame
+        check_frame(self.window_width, self.height, "ggui", "open a smaller window (--size 1280x720)")
         self.camera = camera if camera is not None else Camera()
         self.controls = as_controls(controls)
         self.on_reset, self.on_save_preset, self.on_quit = on_reset, on_save_preset, on_quit
         from .ggui import _ImguiIniGuard
         self._ini = _ImguiIniGuard()
         try:
-            self.window = ti.ui.Window(title, (self.width, self.height), vsync=vsync, show_window=True)
+            self.window = ti.ui.Window(title, (self.window_width, self.height), vsync=vsync, show_window=True)
         except Exception as e:
             raise RenderError(f"cannot open the window: {e}") from None
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
         self.renderer = Renderer(self.width, self.height, sketch_dir=sketch_dir)
-        x, y, w, h = self.PANEL
-        self.controller = InputController(self.camera, aspect=self.width / self.height,
-                                          panel_rect=(x, 1.0 - y - h, w, h))
+        self._framed = ti.Vector.field(3, ti.f32, (self.window_width, self.height))
+        pw = self.panel_px / self.window_width
+        self.PANEL = (0.0, 0.0, pw, 1.0)   # x, y (from the top), w, h as fractions of the window
+        self.controller = InputController(self.camera, aspect=self.window_width / self.height,
+                                          panel_rect=(0.0, 0.0, pw, 1.0))
         self.message = ""
+        self.input = None               # the last poll's InputFrame (isoflow.interact)
+        self._held: set[str] = set()    # keys pressed and not yet seen released
         self._screenshot = None
         self.frame = 0
         self._t_last = time.perf_counter()
@@ -269,7 +312,19 @@ class LiveWindow:
         """Process this frame's keyboard and mouse input; returns the actions taken."""
         ti, win, ctl = self.ti, self.window, self.controller
         actions = []
+        from ..interact import InputFrame
+        mouse_keys = (ti.ui.LMB, ti.ui.MMB, ti.ui.RMB)
+        pressed = []
+        # GGUI's events carry only the key (no press/release type), and asking for presses
+        # drops the releases: a key held since an earlier poll is released when it no longer
+        # reads as pressed
+        released = [k for k in self._held if not self._is_pressed(k)]
+        self._held.difference_update(released)
         for e in win.get_events(ti.ui.PRESS):
+            if e.key in mouse_keys:
+                continue
+            pressed.append(e.key)
+            self._held.add(e.key)
             a = ctl.key(e.key)
             if a is None:
                 continue
@@ -286,13 +341,23 @@ class LiveWindow:
             except Exception as ex:  # show it, keep the window alive
                 self.message = f"{type(ex).__name__}: {ex}"
         x, y = win.get_cursor_pos()
-        moved = ctl.cursor(x, y, win.is_pressed(ti.ui.LMB), win.is_pressed(ti.ui.RMB),
-                           win.is_pressed(ti.ui.SHIFT))
+        left, right = win.is_pressed(ti.ui.LMB), win.is_pressed(ti.ui.RMB)
+        moved = ctl.cursor(x, y, left, right, win.is_pressed(ti.ui.SHIFT))
+        # what the sketch sees (isoflow.interact): the left button only when it owns it
+        buttons = frozenset(b for b, on in (("left", left and ctl.sketch_mouse), ("right", right)) if on)
+        u = (float(x) * self.window_width - self.panel_px) / self.width     # on the image, beside the panel
+        self.input = InputFrame(u, float(y), buttons, tuple(pressed), tuple(released), ctl._in_panel(x, y))
         if moved:
             actions.append(moved)
         if (not win.running or ctl.quit) and self.on_quit:
             self.on_quit()
         return actions
+
+    def _is_pressed(self, key: str) -> bool:
+        try:
+            return bool(self.window.is_pressed(key))
+        except Exception:   # a key GGUI cannot query: treat it as released
+            return False
 
     def _panel(self, settings, status: str) -> None:
         x, y, w, h = self.PANEL
@@ -301,7 +366,8 @@ class LiveWindow:
                 g.text(status)
             g.text("paused" if self.paused else f"{self.fps:5.1f} fps")
             if self.message:
-                g.text(self.message)
+                for line in wrap(self.message, self.panel_px):
+                    g.text(line)
             group = None
             for c in self.controls:
                 head, _, name = c.key.rpartition(".")
@@ -315,7 +381,7 @@ class LiveWindow:
                         c.set(new)
                 except (ParamError, RenderError) as e:
                     self.message = str(e)
-            for line in HELP:
+            for line in (HELP_SKETCH_MOUSE if self.controller.sketch_mouse else HELP):
                 g.text(line)
 
     @staticmethod
@@ -326,11 +392,10 @@ class LiveWindow:
         tag = f"##{c.key}"
         if kind == "checkbox":
             return bool(g.checkbox(label + tag, bool(old)))
-        if kind == "choice":
-            choices = spec[1]
-            i = choices.index(old) if old in choices else 0
-            j = g.slider_int(f"{label}: {choices[i]}{tag}", i, 0, len(choices) - 1)
-            return choices[int(j)]
+        if kind == "choice":     # a button showing the value; a click cycles to the next choice
+            if g.button(f"{label}: {old}{tag}"):
+                return next_choice(spec[1], old)
+            return None
         if kind == "slider_int":
             return int(g.slider_int(label + tag, int(old), spec[1], spec[2]))
         if kind == "slider_float":
@@ -346,7 +411,10 @@ class LiveWindow:
     def show(self, drawlist, settings, status: str = "") -> None:
         """Render ``drawlist`` with this window's camera, draw the panel, present."""
         self.renderer.render(drawlist, self.camera, settings)
-        self.canvas.set_image(self.renderer.image)
+        bg = settings.background
+        from .framing import frame_beside
+        frame_beside(self._framed, self.renderer.image, self.panel_px, bg[0], bg[1], bg[2])
+        self.canvas.set_image(self._framed)
         if self.controller.show_panel:
             self._panel(settings, status)
         if self._screenshot is not None:   # GGUI saves the frame being built: before show()
