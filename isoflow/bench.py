@@ -9,6 +9,11 @@ Parts (``--only``):
                agent-steps per second, and with ``--reference`` the ratio to
                ``../shared/bench/splishsplash_dambreak.sh`` (WCSPH) run in the
                same session (``--repeat`` alternating rounds of each, medians);
+* ``simtime`` per *simulated* second: the same scene to 1 s (0.5 s at 59k) with each solver (WCSPH,
+               DFSPH, PBF): mean dt, wall seconds per simulated second, mean and max compression
+               (rho/rho0 - 1 over agents above rest), iterations; with ``--reference``
+               SPlisHSPlasH's DFSPH in alternating rounds and the ratio; the largest real-time dam
+               break; PBF at a fixed step of a frame in the two-drops, jar and tap sketches;
 * ``boundary`` cost of a step with each boundary method relative to no boundary (medians of
                ``--repeat`` rounds);
 * ``scaling``  ms per step from 10k to 200k agents;
@@ -24,11 +29,13 @@ Parts (``--only``):
                send them as one bundle to a socket on 127.0.0.1 (target: at most 1 ms), and
                OSC in: frames from a message sent to its being applied (target: 1).
 
-``--json``: the tables go to stderr and the parts' figures (those that return them) to
-stdout as one JSON object.
+``--json``: the tables go to stderr, and stdout gets one JSON object per part and line,
+``{"part": ..., "rows": [...]}`` (the printed figures under snake_case keys, or the part's own
+figures where it returns them).
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -39,10 +46,36 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "bench" / "splishsplash_dambreak.sh"
-PARTS = ("sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep", "osc")
+PARTS = ("sph", "simtime", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep", "osc")
+
+
+#: the rows every table of the running part printed (``--json`` reports them for the parts that
+#: return no figures of their own)
+_PRINTED: list = []
+
+
+def _snake(name: str) -> str:
+    import re
+    name = name.replace("/", " per ").replace("%", " pct ")
+    return re.sub(r"[^0-9a-zA-Z]+", "_", name).strip("_").lower()
+
+
+def _value(v):
+    """A printed cell as a number where it is one ('1,234' -> 1234, '2.44x' -> 2.44)."""
+    if isinstance(v, str):
+        t = v.replace(",", "").strip()
+        for suffix in ("x", "%"):
+            if t.endswith(suffix):
+                t = t[:-1]
+        try:
+            return float(t) if any(c in t for c in ".eE") else int(t)
+        except ValueError:
+            return v
+    return v
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
+    _PRINTED.extend({_snake(c): _value(r.get(c, "")) for c in cols} for r in rows)
     widths = {c: max(len(c), *(len(str(r.get(c, ""))) for r in rows)) for c in cols}
     out = ["  ".join(c.ljust(widths[c]) for c in cols), "  ".join("-" * widths[c] for c in cols)]
     for r in rows:
@@ -58,7 +91,7 @@ def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 
     from .behaviors.solvers import solver as make_solver
     s = 2.0 * radius                 # particle spacing (diameter)
     h = 4.0 * radius                 # SPlisHSPlasH's support radius
-    n_side = int(round(0.975 / s)) if radius < 0.02 else 19
+    n_side = solver_params.pop("n_side", None) or (int(round(0.975 / s)) if radius < 0.02 else 19)
     st = Stage()
     lo, hi = (-2.0, 0.0, -0.75), (2.0, 3.0, 0.75)
     st.space("space", bounds=(lo, hi))
@@ -402,6 +435,208 @@ def part_sweep(args) -> dict:
     return {"rows": rows, "ray_init_s": None if ray_init is None else round(ray_init, 2), "note": ray_note}
 
 
+#: the step each solver takes in ``simtime``: the stage's CFL number on its length scale (WCSPH:
+#: its smoothing length and the sound speed; DFSPH and PBF: the lattice spacing), at most sim.dt
+SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.3, "dt": 0.005}, {}),
+                   ("pbf", {"cfl": 0.3, "dt": 0.005}, {}))
+
+
+def _compression(f, rho0: float = 1000.0) -> tuple[float, float]:
+    """(mean, max) of rho / rho0 - 1 over the agents above rest density (the reference's figure)."""
+    c = f.get("density") / rho0 - 1.0
+    c = c[c > 0]
+    return (float(c.mean()), float(c.max())) if len(c) else (0.0, 0.0)
+
+
+def simulate(radius: float, solver: str, seconds: float, sim: dict | None = None, n_side: int | None = None,
+             **params) -> dict:
+    """The DamBreakModel scene for ``seconds`` of simulated time with ``solver``: wall seconds of
+    the substeps only (kernels compiled on a throwaway stage first), the compression sampled every
+    0.1 s of simulated time (as the reference exports it), iterations per substep."""
+    import taichi as ti
+    warm, _ = dam_break(radius, solver=solver, n_side=min(n_side or 8, 8), **params)
+    for k, v in (sim or {}).items():
+        warm.sim.set_param(k, v)
+    warm.prime()
+    for _ in range(3):
+        warm.substep(warm.stable_dt())
+    st, f = dam_break(radius, solver=solver, n_side=n_side, **params)
+    for k, v in (sim or {}).items():
+        st.sim.set_param(k, v)
+    fl = f.behaviors["fluid"]
+    st.prime()
+    wall, steps, its, div_its = 0.0, 0, [], []
+    comps, next_sample = [], 0.1
+    while st.time < seconds - 1e-9:
+        dt = min(st.stable_dt(), seconds - st.time)
+        ti.sync()
+        t = time.perf_counter()
+        st.substep(dt)
+        ti.sync()
+        wall += time.perf_counter() - t
+        steps += 1
+        ss = fl.solver_stats()
+        its.append(ss.get("iterations", 0))
+        div_its.append(ss.get("divergence_iterations", 0))
+        if st.time >= next_sample - 1e-9:
+            comps.append(_compression(f, fl.rest_density))
+            next_sample += 0.1
+    return {"solver": solver, "agents": f.n, "dt": st.time / steps, "wall_per_sim_second": wall / st.time,
+            "mean_compression": float(np.mean([c[0] for c in comps])) if comps else 0.0,
+            "max_compression": float(np.max([c[1] for c in comps])) if comps else 0.0,
+            "iterations": float(np.mean(its)), "divergence_iterations": float(np.mean(div_its)),
+            "unconverged": int(getattr(fl, "unconverged", 0)), "steps": steps}
+
+
+def reference_dfsph(radius: float, seconds: float, compression: bool = False) -> dict | None:
+    """SPlisHSPlasH's DFSPH (its method 4) on the same scene: wall seconds per simulated second,
+    or with ``compression`` its mean and max compression (a separate run: the export is timed)."""
+    if not REFERENCE.exists():
+        return None
+    cmd = ["bash", str(REFERENCE), str(radius), "4", str(seconds)] + (["compression"] if compression else [])
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        print(f"  (reference failed: {e})")
+        return None
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("splishsplash")]
+    if not line:
+        print(f"  (reference printed no figures: {out.stderr.strip()[-300:]})")
+        return None
+    return {k: float(v) for k, v in (tok.split("=") for tok in line[-1].split()[1:])}
+
+
+def part_simtime(args) -> dict:
+    """Per *simulated* second, what a live window feels: the DamBreakModel scene to 1 s (0.5 s at
+    59k agents) with each solver, ``--repeat`` alternating rounds with the reference (SPlisHSPlasH
+    DFSPH), medians; the largest dam break that runs in real time; PBF at a fixed step of a frame
+    (1/30 s) in the two-drops, jar and tap sketches."""
+    sizes = ((0.025, 1.0),) if args.quick else ((0.025, 1.0), (0.0125, 0.5))
+    repeat = 1 if args.quick else max(1, getattr(args, "repeat", 3) or 1)
+    rows = []
+    for radius, seconds in sizes:
+        got: dict = {}
+        refs, ref_comp = [], None
+        for _ in range(repeat):
+            for name, sim, params in SIMTIME_SOLVERS:
+                got.setdefault(name, []).append(simulate(radius, name, seconds, sim, **params))
+            if args.reference:
+                ref = reference_dfsph(radius, seconds)
+                if ref:
+                    refs.append(ref)
+        if args.reference and refs:
+            ref_comp = reference_dfsph(radius, seconds, compression=True)
+        for name, rounds in got.items():
+            row = dict(rounds[0])
+            for k in ("dt", "wall_per_sim_second", "mean_compression", "max_compression", "iterations",
+                      "divergence_iterations"):
+                row[k] = float(np.median([r[k] for r in rounds]))
+            row["rounds_wall_per_sim_second"] = [round(r["wall_per_sim_second"], 3) for r in rounds]
+            if refs:
+                rw = float(np.median([r["wall_per_sim_second"] for r in refs]))
+                row["reference_wall_per_sim_second"] = rw
+                row["reference_rounds"] = [round(r["wall_per_sim_second"], 3) for r in refs]
+                row["reference_dt"] = float(np.median([r["dt"] for r in refs]))
+                row["ratio"] = rw / row["wall_per_sim_second"]
+                if ref_comp:
+                    row["reference_mean_compression"] = ref_comp.get("mean_compression")
+                    row["reference_max_compression"] = ref_comp.get("max_compression")
+            rows.append(row)
+        _print_simtime([r for r in rows if r["agents"] == rows[-1]["agents"]])
+    realtime = _realtime_size(rows, args)
+    fixed = _pbf_fixed_frame(args)
+    return {"rows": rows, "realtime": realtime, "pbf_fixed_frame": fixed}
+
+
+def _print_simtime(rows: list[dict]) -> None:
+    out = []
+    for r in rows:
+        row = {"solver": r["solver"], "agents": f"{r['agents']:,}", "dt": f"{r['dt']:.5f}",
+               "wall s / sim s": f"{r['wall_per_sim_second']:.2f}",
+               "compression mean (max)": f"{100 * r['mean_compression']:.3f}% ({100 * r['max_compression']:.1f}%)",
+               "iterations": f"{r['iterations']:.1f}" + (f" + {r['divergence_iterations']:.1f} div"
+                                                          if r["divergence_iterations"] else ""),
+               "rounds": " ".join(f"{x:.2f}" for x in r["rounds_wall_per_sim_second"])}
+        if "ratio" in r:
+            comp = r.get("reference_mean_compression")
+            row["SPlisHSPlasH DFSPH wall s / sim s"] = (f"{r['reference_wall_per_sim_second']:.2f} "
+                                                        f"(dt {r['reference_dt']:.5f}"
+                                                        + (f", {100 * comp:.3f}%)" if comp is not None else ")"))
+            row["ratio"] = f"{r['ratio']:.2f}x"
+        out.append(row)
+    print(_table(out, list(out[0])), flush=True)
+
+
+def _realtime_size(rows: list[dict], args) -> dict:
+    """The largest dam break simulating 1 s in at most 1 s of wall time, per implicit solver:
+    wall time per simulated second is interpolated in agents (log-log) between the measured
+    sizes, and (without --quick) the estimate is run for 0.5 s to check it."""
+    out = {}
+    for name in ("dfsph", "pbf"):
+        pts = sorted((r["agents"], r["wall_per_sim_second"]) for r in rows if r["solver"] == name)
+        if len(pts) < 2:
+            (n0, w0), = pts
+            est = n0 / w0            # linear in agents from one size
+        else:
+            (n0, w0), (n1, w1) = pts[0], pts[-1]
+            slope = math.log(w1 / w0) / math.log(n1 / n0)
+            est = n0 * math.exp(math.log(1.0 / w0) / slope)
+        side = max(4, int(round(est ** (1.0 / 3.0))))
+        entry = {"estimated_agents": int(est), "n_side": side}
+        if not args.quick:
+            radius = 0.975 / side / 2.0
+            _, sim, params = next(x for x in SIMTIME_SOLVERS if x[0] == name)
+            r = simulate(radius, name, 0.5, sim, n_side=side, **params)
+            entry.update({"checked_agents": r["agents"], "checked_wall_per_sim_second": r["wall_per_sim_second"],
+                          "checked_mean_compression": r["mean_compression"]})
+        out[name] = entry
+    print(_table([{"solver": k, "real-time agents (estimated)": f"{v['estimated_agents']:,}",
+                   "checked": (f"{v['checked_agents']:,} agents: {v['checked_wall_per_sim_second']:.2f} wall s / sim s"
+                               if "checked_agents" in v else "(--quick: not run)")} for k, v in out.items()],
+                 ["solver", "real-time agents (estimated)", "checked"]), flush=True)
+    return out
+
+
+def _pbf_fixed_frame(args) -> list[dict]:
+    """PBF at a fixed step of one frame (1/30 s): stable (no blow-up) and leak-free?"""
+    from .runner import Runner
+    from .errors import SimulationBlowUp
+    frames = 60 if args.quick else 150
+    rows = []
+    for sketch in ("two_drops", "jar", "tap"):
+        run = Runner(sketch, sets=["solver=pbf", "sim.timestep=fixed", f"sim.dt={1 / 30!r}", "sim.speed=1"])
+        sk = run.sketch
+        st = sk.stage
+        fluid = [s for s in st.swarms.values() if not s.static and "fluid" in s.behaviors.names()] or \
+            [s for s in st.swarms.values() if not s.static]
+        f = fluid[0]
+        fl = f.behaviors["fluid"]
+        status, leaked, comps, its = "stable", 0, [], []
+        t = time.perf_counter()
+        try:
+            for _ in range(frames):
+                st.step(1.0 / 30.0)
+                its.append(fl.solver_stats().get("iterations", 0))
+                if sk._boundaries:
+                    leaked = max(leaked, sk.boundaries().leaked(f.positions, 0.5 * (f.get("mass").mean()
+                                                                                    / fl.rest_density) ** (1 / 3)))
+                comps.append(_compression(f, fl.rest_density)[0])
+        except SimulationBlowUp as e:
+            status = f"blew up: {str(e)[:60]}"
+        sec = time.perf_counter() - t
+        rows.append({"scene": sketch, "dt": round(1 / 30, 5), "frames": frames, "agents": f.n, "status": status,
+                     "leaked": int(leaked) if sk._boundaries else None, "iterations": float(np.mean(its or [0])),
+                     "mean_compression": float(np.mean(comps or [0])), "ms_per_frame": 1e3 * sec / frames})
+    print(_table([{"PBF at dt = 1/30 s": r["scene"], "agents": f"{r['agents']:,}", "frames": r["frames"],
+                   "status": r["status"], "leaked": "-" if r["leaked"] is None else r["leaked"],
+                   "iterations": f"{r['iterations']:.1f}", "compression": f"{100 * r['mean_compression']:.2f}%",
+                   "ms/frame": f"{r['ms_per_frame']:.1f}"} for r in rows],
+                 ["PBF at dt = 1/30 s", "agents", "frames", "status", "leaked", "iterations", "compression",
+                  "ms/frame"]))
+    print()
+    return rows
+
+
 def part_osc(args) -> dict:
     """OSC out per frame for a 100k-agent swarm (figures + bundle + send), OSC in latency in frames."""
     from .io.bench import osc_bench
@@ -419,7 +654,8 @@ def main(args) -> int:
     from . import backend
     backend.init(getattr(args, "arch", None))
     parts = [p.strip() for o in (args.only or []) for p in o.split(",") if p.strip()]   # --only a,b --only c
-    parts = parts or ["sph", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep", "osc"]
+    parts = parts or ["sph", "simtime", "boundary", "scaling", "render", "memory", "flock", "tap", "startup", "sweep",
+                      "osc"]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         from .errors import IsoflowError
@@ -439,9 +675,22 @@ def main(args) -> int:
                 print(f"[{p}] not available yet\n")
                 continue
             print(f"[{p}]", flush=True)
+            _PRINTED.clear()
             got = fn(args)
-            if got is not None:
-                figures[p] = got
-    if want_json:
-        print(json.dumps({"cpus": os.cpu_count(), "arch": backend.arch_name(), "parts": figures}, indent=1))
+            if not isinstance(got, dict):
+                got = {}
+            got.setdefault("rows", list(_PRINTED))
+            figures[p] = got
+    if want_json:     # one JSON object per part, a line each: {"part": ..., "rows": [...], ...}
+        for p, got in figures.items():
+            print(json.dumps({"part": p, "cpus": os.cpu_count(), "arch": backend.arch_name(), **got},
+                             default=_json_default))
     return 0
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

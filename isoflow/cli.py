@@ -122,15 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
-                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling, sweep, osc")
-    b.add_argument("--json", action="store_true", help="tables to stderr, the parts' figures to stdout as JSON")
+                   help="run only these parts (repeat it, or a comma list): sph, simtime, boundary, render, memory, "
+                        "flock, tap, startup, scaling, sweep, osc")
+    b.add_argument("--json", action="store_true",
+                   help="tables to stderr; stdout gets one JSON object per part, {\"part\": ..., \"rows\": [...]}")
     b.add_argument("--quick", action="store_true", help="smaller sizes and fewer steps")
     b.add_argument("--reference", action="store_true",
                    help="also run ../shared/bench/splishsplash_dambreak.sh for the SPlisHSPlasH ratio")
     b.add_argument("--repeat", type=int, default=3, metavar="N",
-                   help="sph and boundary parts: N alternating rounds (of isoflow and the reference, "
+                   help="sph, simtime and boundary parts: N alternating rounds (of isoflow and the reference, "
                         "of each boundary method); medians are printed (default 3; 1 with --quick)")
-    b.add_argument("--json", action="store_true", help="tables to stderr, the parts' figures to stdout as JSON")
 
     sub.add_parser("doctor", help="check Taichi, Vulkan (GGUI), a display and ffmpeg")
     return ap
@@ -145,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if not args.verb:
         ap.print_help(sys.stderr)
-        print("isoflow: error: no verb given (render, run, new, sketches, presets, preset, params, shaders, "
+        print("isoflow: error: no verb given (render, run, new, sweep, sketches, presets, preset, params, shaders, "
               "bench, doctor)", file=sys.stderr)
         return 2
     try:

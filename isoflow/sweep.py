@@ -261,7 +261,7 @@ def _digest(path: str | None) -> str:
 
 def plan(sw: Sweep) -> list[Run]:
     """Every combination of the axes (in order, the last fastest) times the seeds."""
-    from .runner import resolve_preset, resolve_sketch
+    from .runner import resolve_preset, resolve_sketch, resolve_preset_sketch
     keys = sw.keys
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
@@ -283,7 +283,7 @@ def plan(sw: Sweep) -> list[Run]:
         elif preset_path is not None:
             from . import presets as pr
             pre = pr.load(preset_path)
-            sketch_path = str(resolve_sketch(pre.sketch, relative_to=Path(preset_path).parent)) \
+            sketch_path = str(resolve_preset_sketch(pre.sketch, Path(preset_path))) \
                 if pre.sketch else str(resolve_sketch(None))
         else:
             sketch_path = str(resolve_sketch(None))

@@ -36,7 +36,7 @@ CAVITY_RADIUS = 0.9 * SCALE
 class Bowl(Sketch):
     """A tap pours water into the mesh bowl (assets/bowl.obj) standing in a box, with wall weights."""
 
-    solver = solver_param('wcsph')
+    solver = solver_param("dfsph")
 
     count = Param(5000, min=1, max=1_000_000, rebuild=True, doc="agents the tap pours (then it stops)")
     spacing = Param(0.025, min=0.005, max=0.2, rebuild=True, doc="particle spacing s (m); h = 2 s")

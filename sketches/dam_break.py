@@ -39,7 +39,7 @@ from isoflow.behaviors.solvers import solver, solver_param
 class DamBreak(Sketch):
     """Dam break: a water column of width a and height 2a collapses along a tank 5a long."""
 
-    solver = solver_param("wcsph")
+    solver = solver_param("dfsph")
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
                      doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
     resolution = Param(16, min=4, max=128, rebuild=True, doc="agents across the column's width a")

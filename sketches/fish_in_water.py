@@ -24,7 +24,7 @@ TANK = (1.2, 0.5, 0.24)   # tank size; its floor is at y = 0, centred on x = z =
 class FishInWater(Sketch):
     """A school of fish in a sloshing tank: carried by the SPH water, pushing it back as they swim."""
 
-    solver = solver_param('wcsph')
+    solver = solver_param("dfsph")
 
     spacing = Param(0.03, min=0.01, max=0.1, doc="water particle spacing (about 3,200 particles at 0.03)")
     depth = Param(0.32, min=0.1, max=0.45, doc="water depth at rest")

@@ -64,7 +64,7 @@ def seed_axes(v):
 class JarScene(Sketch):
     """The seed's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1)."""
 
-    solver = solver_param('wcsph')
+    solver = solver_param("wcsph")
 
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
                      doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")

@@ -14,7 +14,7 @@ from isoflow.behaviors.fluid import block_mass
 class Tap(Sketch):
     """A water tap fills the seed's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH."""
 
-    solver = solver_param('wcsph')
+    solver = solver_param("dfsph")
 
     scale = Param(0.08, min=0.02, max=1.0, doc="the seed's Jar(6, 3) scaled by this (0.08: 0.48 x 0.24)")
     spacing = Param(0.02, min=0.005, max=0.1, doc="particle spacing (smoothing length is twice it)")

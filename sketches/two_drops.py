@@ -24,7 +24,7 @@ CUBE, GRID_SPACE, MASS = 2.0, 3, 0.1
 class TwoDrops(Sketch):
     """Two cubic drops of 6x6x6 agents collide (the seed's demo, figures 3-5)."""
 
-    solver = solver_param('wcsph')
+    solver = solver_param("wcsph")
 
     stiffness = Param(2.0, min=1e-6, max=1000.0,
                       doc="pressure stiffness k of eq. 9 (the seed's 'initial pressure'; 1000x lower: figure 4)")

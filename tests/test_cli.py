@@ -129,11 +129,11 @@ def test_every_verb_has_help_text():
     (["render", "--set", "stiffness=-1"], 1,
      "isoflow: error: --set: stiffness = -1: is below the minimum; expected a number in [1e-06, 1000]"),
     (["render", "--nope"], 2, "isoflow: error: unrecognized arguments: --nope"),
-    ([], 2, "isoflow: error: no verb given (render, run, new, sketches, presets, preset, params, shaders, "
+    ([], 2, "isoflow: error: no verb given (render, run, new, sweep, sketches, presets, preset, params, shaders, "
             "bench, doctor)"),
     (["preset"], 2, "isoflow: error: preset: give an action (save)"),
     (["bench", "--only", "sph,nosuch", "--only", "tapp"], 1,
-     "isoflow: error: bench --only nosuch, tapp: unknown; valid: sph, boundary, scaling, render, memory, "
+     "isoflow: error: bench --only nosuch, tapp: unknown; valid: sph, simtime, boundary, scaling, render, memory, "
      "flock, tap, startup, sweep, osc"),
 ])
 def test_errors_end_with_a_one_line_cause(capsys, tmp_path, args, rc, last):

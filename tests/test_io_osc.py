@@ -360,7 +360,8 @@ def test_bench_osc_part_reports_its_figures_as_json():
     r = subprocess.run([sys.executable, "-m", "isoflow", "bench", "--only", "osc", "--quick", "--json"],
                        capture_output=True, text=True, env=ENV, timeout=300)
     assert r.returncode == 0, r.stderr
-    got = json.loads(r.stdout)["parts"]["osc"]
+    got = json.loads(r.stdout)          # one JSON object per part and line
+    assert got["part"] == "osc" and got["rows"]
     assert got["agents"] == 20000 and got["frames"] == 50 and got["in_frames"] >= 1
     assert got["figures"] == ["count", "centroid", "spread", "mean_speed", "max_speed", "kinetic_energy", "births"]
     assert got["bundles_received"] == 55 and got["bundle_bytes"] > 0
