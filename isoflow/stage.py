@@ -154,16 +154,19 @@ class Stage:
         self._vmax[s.name] = math.sqrt(vmax2)
         self._amax[s.name] = math.sqrt(amax2)
 
-    def _blowup(self, s: Swarm, what: str) -> None:
+    def _blowup(self, s: Swarm, what: str, advice: str | None = None, title: str = "simulation blew up") -> None:
         tuned = []
         for b in s.behaviors.active():
             vals = ", ".join(f"{k}={v:g}" for k, v in b.param_values().items() if isinstance(v, float))
             if vals:
                 tuned.append(f"{s.name}.{b.name}({vals})")
+        if advice is None:
+            advice = ("Lower stiffness or speeds, raise viscosity, or use sim.timestep='adaptive' with a smaller "
+                      "sim.cfl" if self.sim.timestep == "fixed" else
+                      "Lower stiffness or speeds, raise viscosity, or lower sim.cfl")
         raise SimulationBlowUp(
-            f"simulation blew up at frame {self.frame}, t={self.time:.4g}s, dt={self.last_dt:.3g}s: "
-            f"swarm {s.name!r}: {what}. Lower stiffness or speeds, raise viscosity, or use "
-            f"sim.timestep='adaptive' with a smaller sim.cfl; parameters: {'; '.join(tuned) or 'none'}")
+            f"{title} at frame {self.frame}, t={self.time:.4g}s, dt={self.last_dt:.3g}s: "
+            f"swarm {s.name!r}: {what}. {advice}; parameters: {'; '.join(tuned) or 'none'}")
 
     @staticmethod
     def solver_of(s: Swarm):
@@ -188,21 +191,24 @@ class Stage:
                                            backend.serial(s.n)))
         self._dirty = False
 
-    def stable_dt(self) -> float:
-        """The largest step the current state allows (adaptive mode)."""
+    def stable_dt(self, explain: bool = False):
+        """The largest step the current state allows (adaptive mode); with ``explain``, also
+        which bound sets it (a phrase for messages)."""
         cfl = self.sim.cfl
-        dt = self.sim.dt
+        dt, why = self.sim.dt, "sim.dt"
         for s in self._dynamic():
             vmax, amax = self._vmax.get(s.name, 0.0), self._amax.get(s.name, 0.0)
             for b in s.behaviors.active():
                 L = b.length_scale()
                 if L:
-                    if vmax > 0:
-                        dt = min(dt, cfl * L / vmax)
-                    if amax > 0:
-                        dt = min(dt, cfl * math.sqrt(L / amax))
-                dt = min(dt, b.dt_limit(vmax, amax))
-        return dt
+                    if vmax > 0 and cfl * L / vmax < dt:
+                        dt, why = cfl * L / vmax, f"the CFL bound on speed of {s.name}.{b.name}"
+                    if amax > 0 and cfl * math.sqrt(L / amax) < dt:
+                        dt, why = cfl * math.sqrt(L / amax), f"the CFL bound on acceleration of {s.name}.{b.name}"
+                lim = b.dt_limit(vmax, amax)
+                if lim < dt:
+                    dt, why = lim, f"{s.name}.{b.name}'s {b.dt_limit_name(vmax, amax)}"
+        return (dt, why) if explain else dt
 
     def substep(self, dt: float) -> None:
         """Advance all swarms by ``dt`` seconds (one integration step)."""
@@ -278,9 +284,17 @@ class Stage:
     def _check_substeps(self, k: int) -> None:
         if k > self.sim.max_substeps:
             worst = max(self._dynamic(), key=lambda s: self._vmax.get(s.name, 0.0))
-            self._blowup(worst, f"more than sim.max_substeps={self.sim.max_substeps} substeps in one "
-                                f"frame (|v|max={self._vmax.get(worst.name, 0):.3g} m/s, "
-                                f"|a|max={self._amax.get(worst.name, 0):.3g} m/s^2)")
+            what = (f"more than sim.max_substeps={self.sim.max_substeps} substeps in one frame "
+                    f"(|v|max={self._vmax.get(worst.name, 0):.3g} m/s, |a|max={self._amax.get(worst.name, 0):.3g} m/s^2)")
+            if self.sim.timestep == "fixed":
+                self._blowup(worst, what, f"sim.dt={self.sim.dt:g} takes that many steps: raise sim.dt or "
+                                          f"sim.max_substeps", title="too many substeps")
+            dt, why = self.stable_dt(explain=True)
+            if "viscous" in why:    # not a blow-up: the explicit viscosity's step bound is short
+                self._blowup(worst, f"{what}; the step ({dt:.3g} s) is set by {why}",
+                             "Lower the viscosity (the bound 0.125 h^2 / nu grows as it falls) or raise "
+                             "sim.max_substeps", title="too many substeps")
+            self._blowup(worst, f"{what}; the step ({dt:.3g} s) is set by {why}")
 
     def run(self, seconds: float, frame_dt: float = 1.0 / 30.0) -> None:
         """Step whole frames until ``seconds`` of video time have passed."""

@@ -113,7 +113,8 @@ def test_every_verb_has_help_text():
 @pytest.mark.parametrize("args, rc, last", [
     (["render", "two_drop"], 1, "isoflow: error: sketch 'two_drop' not found; did you mean 'two_drops'?"),
     (["render", "--preset", "two_drops_stik"], 1,
-     "isoflow: error: preset 'two_drops_stik' not found; did you mean 'two_drops_stick' or 'two_drops_splash'?"),
+     "isoflow: error: preset 'two_drops_stik' not found; did you mean 'two_drops_stick' or 'two_drops_wcsph' or "
+     "'two_drops_dfsph'?"),
     (["render", "--size", "320by240"], 2,
      "isoflow render: error: argument --size: '320by240' is not WIDTHxHEIGHT (e.g. 1280x720)"),
     (["render", "--size", "8x8"], 1,

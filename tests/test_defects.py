@@ -311,3 +311,30 @@ def test_density_shader_compares_with_the_fluids_rest_density():
         r.render(dl, cam, RenderSettings(width=64, height=48, shader="density"))
         images.append(r.to_numpy().copy())
     assert np.array_equal(images[0], images[1]) and not np.array_equal(images[0], images[2])
+
+
+def test_defect_11_blow_up_advice_fits_the_settings_and_a_viscous_step_limit_is_not_a_blow_up():
+    from isoflow import SimulationBlowUp, Stage, behaviors as b
+    from isoflow.behaviors.fluid import block_mass
+
+    def stage(**sim):
+        st = Stage(**sim)
+        f = st.swarm("fluid", 100)
+        s = 0.05
+        f.add_block(origin=(0, 0, 0), size=4 * s, spacing=s, mass=block_mass(1000.0, s, 2 * s))
+        return st, f
+
+    st, f = stage(max_substeps=5)
+    f.behave(b.Fluid(smoothing=0.1, viscosity=1e5, stiffness=1.0))     # nu = 100 m^2/s: 0.125 h^2 / nu = 12 us
+    with pytest.raises(SimulationBlowUp) as e:
+        st.step(1 / 30)
+    msg = str(e.value)
+    assert msg.startswith("too many substeps") and "viscous bound" in msg and "Lower the viscosity" in msg
+    assert "raise viscosity" not in msg
+
+    st, f = stage()                                    # adaptive already: no advice to switch to it
+    f.behave(b.Fluid(smoothing=0.1))
+    f.set("vel", np.full((f.n, 3), 1e6))
+    with pytest.raises(SimulationBlowUp) as e:
+        st.step(1 / 30)
+    assert "sim.timestep='adaptive'" not in str(e.value) and "sim.cfl" in str(e.value)

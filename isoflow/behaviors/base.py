@@ -99,6 +99,10 @@ class Behavior(Parametrized):
         """Largest stable time step given the swarm's max speed and acceleration."""
         return math.inf
 
+    def dt_limit_name(self, vmax: float, amax: float) -> str:
+        """What :meth:`dt_limit` bounds, for messages ("sound speed bound", "viscous bound")."""
+        return "step bound"
+
     def uniform_acceleration(self):
         """An acceleration (3-tuple) applied to every agent, folded into the integrator."""
         return None

@@ -646,6 +646,13 @@ class Fluid(FluidSolver):
             dt = min(dt, 0.125 * h * h / nu)  # Morris et al., seed section 4.1.4
         return dt
 
+    def dt_limit_name(self, vmax: float, amax: float) -> str:
+        h = self.smoothing
+        cfl = self.stage.sim.cfl if self.stage is not None else 0.4
+        nu = self.viscosity / self.rest_density
+        sound = cfl * h / (self.sound_speed() + vmax + 1e-12)
+        return "viscous bound 0.125 h^2/nu" if nu > 0 and 0.125 * h * h / nu < sound else "sound speed bound"
+
     def gradient_factor(self) -> float:
         """1/C with C = -(1/3) sum_j V_j r_ij . grad W_spiky over the rest lattice (1 when off).
 

@@ -421,6 +421,9 @@ class ImplicitSolver(FluidSolver):
         nu = self.viscosity / self.rest_density
         return 0.125 * self.smoothing ** 2 / nu if nu > 0 else math.inf   # explicit eq. 11 (Morris et al.)
 
+    def dt_limit_name(self, vmax: float, amax: float) -> str:
+        return "viscous bound 0.125 h^2/nu (eq. 11 is explicit)"
+
     def _write_uniforms(self) -> None:
         u = self.uniforms
         u.set(0, coefficient_values(self.smoothing))
