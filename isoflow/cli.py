@@ -351,6 +351,10 @@ def _print_params(sketch) -> None:
         for key, (owner, name, p) in sorted(pr.targets(sketch, phase).items()):
             val = owner._values[name]
             print(f"{key:36s} = {_fmt(val):18s} {p.describe():34s} {p.doc}")
+    for s in sketch.stage.swarms.values():      # what the fluid solvers report each substep
+        for b in s.behaviors:
+            for stat, doc in getattr(b, "stats_doc", {}).items():
+                print(f"{s.name}.{b.name}.{stat:{max(1, 35 - len(s.name) - len(b.name))}s}  (reported) {doc}")
 
 
 def _fmt(v) -> str:

@@ -129,6 +129,8 @@ class LiveSession:
     def status(self) -> str:
         sk = self.runner.sketch
         s = f"{self.runner.name}  frame {self.frame}  t = {sk.time:.2f} s"
+        for line in solver_status(sk.stage):
+            s += "  " + line
         return s + ("  [held: error]" if self.error else "")
 
     def _message(self, text: str) -> None:
@@ -425,3 +427,22 @@ _MISSING = object()
 def run_live(runner, **kw) -> None:
     """``isoflow run``: open the window for ``runner``'s sketch and loop until it is closed."""
     LiveSession(runner, **kw).run()
+
+
+def solver_status(stage) -> list[str]:
+    """One short line per fluid solver of the stage: its last substep's iterations and density
+    error (the implicit solvers' stats), e.g. ``fluid: dfsph 2+1 it, 0.031%``."""
+    out = []
+    for s in stage.swarms.values():
+        for b in s.behaviors.active():
+            st = b.solver_stats() if hasattr(b, "solver_stats") else {}
+            if not st:
+                continue
+            its = f"{st.get('iterations', 0)}"
+            if "divergence_iterations" in st:
+                its += f"+{st['divergence_iterations']}"
+            line = f"{s.name}: {b.solver_name} {its} it, {st.get('density_error', 0.0):.3f}%"
+            if not st.get("converged", True):
+                line += " NOT CONVERGED"
+            out.append(line)
+    return out

@@ -244,3 +244,18 @@ def test_the_cubic_kernel_integrates_to_one_and_its_gradient_matches_finite_diff
     lat = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
     rho = m * cubic_lattice_scale(s, 2 * s) * cubic_np(np.linalg.norm(lat, axis=1), 2 * s).sum()
     assert rho == pytest.approx(1000.0, rel=1e-6)
+
+
+def test_the_solvers_figures_reach_the_live_status_line_and_isoflow_params(capsys):
+    from isoflow.cli import main
+    from isoflow.live import solver_status
+    st, f, fl, _ = column("dfsph", H=0.2)
+    st.step(1 / 30)
+    line, = solver_status(st)
+    assert line.startswith("fluid: dfsph ") and " it, " in line and line.endswith("%")
+    st, f, fl, _ = column("pbf", H=0.2, tolerance=1e-4, max_iterations=1, min_iterations=1)
+    st.step(1 / 30)
+    assert solver_status(st)[0].endswith("NOT CONVERGED")
+    assert main(["params", "dam_break"]) == 0
+    out = capsys.readouterr().out
+    assert "fluid.fluid.tolerance" in out and "fluid.fluid.divergence_iterations" in out and "(reported)" in out

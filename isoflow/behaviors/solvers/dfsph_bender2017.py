@@ -264,6 +264,9 @@ class DFSPH(ImplicitSolver):
 
     solver_name = "dfsph"
     adds = {ROW_KAPPA: (1, 0.0), ROW_KAPPA_V: (1, 0.0)}
+    stats_doc = {**ImplicitSolver.stats_doc,
+                 "divergence_iterations": "divergence-free solve iterations of the last substep",
+                 "divergence_error": "its mean rate of compression times dt at the end, % of rho0"}
 
     divergence = Param(True, doc="run the divergence-free solve (2017, section 4.1): no springiness")
     divergence_tolerance = Param(0.1, min=1e-4, max=10.0,

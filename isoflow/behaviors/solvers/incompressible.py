@@ -387,6 +387,10 @@ class ImplicitSolver(FluidSolver):
 
     explicit = False
     owns_step = True
+    #: the figures of :meth:`solver_stats` (the live window's status line, ``isoflow params``, the bench)
+    stats_doc = {"iterations": "density solve iterations of the last substep",
+                 "density_error": "its mean compression at the end, % of rho0 (the tolerance's measure)",
+                 "converged": "False when the solve stopped at max_iterations"}
     reads = ("pos", "vel", "mass")
     writes = ("pos", "vel", "density", "pressure", "acc")
 
