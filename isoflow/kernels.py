@@ -191,6 +191,25 @@ def cubic_grad(d: vec3, r2: ti.f32, c: ti.template()) -> vec3:
     return g
 
 
+@ti.func
+def cubic_w_dw(r: ti.f32, c: ti.template()):
+    """(W, dW/dr / r) of the cubic spline at distance ``r`` in one go (one square root per pair
+    for the caller: grad W = (dW/dr / r) d)."""
+    q = r * c.inv_h
+    w, f = 0.0, 0.0
+    if q <= 0.5:
+        w = c.w * (6.0 * q * q * (q - 1.0) + 1.0)
+        f = q * (3.0 * q - 2.0)
+    elif q < 1.0:
+        t = 1.0 - q
+        w = c.w * 2.0 * t * t * t
+        f = -t * t
+    dwr = 0.0
+    if r > 0.0:
+        dwr = c.g * f / r
+    return w, dwr
+
+
 def cubic_np(r: np.ndarray, h: float) -> np.ndarray:
     """:func:`cubic` in numpy (scale 1)."""
     q = np.asarray(r, float) / h

@@ -190,8 +190,11 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     if ti.static(start):
         ti.loop_config(serialize=serial)
         for i in range(n):
-            r0 = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density)
-            kk[i] = warm * f1[krow, i] / dtp if (r0 > 0.0 or ti.static(density)) else 0.0
+            k0 = warm * f1[krow, i] / dtp
+            if ti.static(not density):     # the divergence solve: only agents compressing at the start
+                if _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density) <= 0.0:
+                    k0 = 0.0
+            kk[i] = k0
             f1[krow, i] = 0.0
     _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, serial)
     stats[1] = 0.0
@@ -281,6 +284,10 @@ class DFSPH(ImplicitSolver):
                             doc="divergence solve: agents below this density (in rho0, walls included) are at a "
                                 "free surface and left alone")
 
+    #: the share of the previous step's pressures each solve starts from
+    WARM_DENSITY = 0.9
+    WARM_DIVERGENCE = 1.0
+
     def write_solver_uniforms(self, u) -> None:
         u.set(U_SURFACE, [self.surface_density, self.omega])
 
@@ -348,7 +355,7 @@ class DFSPH(ImplicitSolver):
         # itself (k) for the density solve (mostly hydrostatic), the impulse (k dt) for the divergence
         dtp = 1.0 if density else dt
         scale = 100.0 / (s.n * self.rest_density)
-        warm = 1.0 if self.warm_start else 0.0
+        warm = (self.WARM_DENSITY if density else self.WARM_DIVERGENCE) if self.warm_start else 0.0
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,

@@ -67,7 +67,7 @@ from ...kernels import coefficient_values
 from ..boundary.common import fluid_spacing
 from ..solver import FluidSolver
 from ...backend import REDUCE_BLOCK
-from ...kernels import (coeffs_from, cubic, cubic_from, cubic_grad, cubic_lattice_scale, cubic_np, cubic_values,
+from ...kernels import (coeffs_from, cubic, cubic_from, cubic_grad, cubic_lattice_scale, cubic_np, cubic_values, cubic_w_dw,
                         viscosity_lap)
 from ...launch import cached
 from ...sdf import SDF3, sdf_info, sdf_value_normal
@@ -188,15 +188,16 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
             r2 = d.dot(d)
             if r2 < k.h2:
                 mj = f1[MASS, j]
-                w = cubic(r2, cw)
+                r = ti.sqrt(r2)
+                w, dwr = cubic_w_dw(r, cw)
                 rho += mj * w
                 if j != i:
-                    gv = mj * cubic_grad(d, r2, cw)
+                    gv = (mj * dwr) * d                        # m_j grad W_ij
                     S += gv
-                    Q += gv.dot(gv) / mj                       # times m_i below
+                    Q += mj * dwr * dwr * r2                   # m_j |grad W|^2, times m_i below
                     if ti.static(viscous):
                         dv = f3[VEL, j] - vi
-                        av += (mj * k.visc_lap * (k.h - ti.sqrt(r2))) * dv
+                        av += (mj * k.visc_lap * (k.h - r)) * dv
                         ax += (mj * w) * dv
                     if cnt < cap:
                         nbr[i, cnt] = j
