@@ -14,3 +14,8 @@ from .couple import AvoidSwarm, CarriedByFluid
 
 __all__ += ["Attractor", "Damping", "Drag", "Jitter", "Repulsor", "SpeedLimit", "DistanceGrid", "Flock",
             "ForceField", "StirField", "VectorGrid", "Emitter", "KillVolume", "AvoidSwarm", "CarriedByFluid"]
+
+# pressure solvers picked by name: b.solver("dfsph", smoothing=h, ...)
+from .solvers import DFSPH, PBF, SOLVERS, solver
+
+__all__ += ["DFSPH", "PBF", "SOLVERS", "solver"]

@@ -79,6 +79,46 @@ U_SURFACE = U_SOLVER
 U_OMEGA = U_SOLVER + 1
 
 
+@ti.func
+def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.template(), grid: ti.template(),
+                 u: ti.template(), nbr: ti.template(), nn: ti.template(), gw: ti.template(), alpha: ti.template(),
+                 bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
+                 use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                 use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                 use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32):
+    """:func:`_begin_pass` for agent i; returns its neighbour count."""
+    g = load_grid(grid)
+    k = coeffs_from(u, 0)
+    cw = cubic_from(u, U_CUBIC)
+    xi = f3[POS, i]
+    rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
+    rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
+                                mi, msrc)
+    if ti.static(use_mp):   # mirrors as ghost agents in the lists
+        mr, mS, mQ, mc, cnt = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw)
+        rho += mr
+        S += mS
+        Q += mQ
+        cb += mc * u[U_MFRICTION] / u[U_RHO0]
+    rho += rb
+    S += gb
+    den = S.dot(S) + Q
+    # an agent with (almost) no neighbours and no wall has no factor: den is ~(rho/h)^2 times
+    # the neighbour count in a full neighbourhood
+    alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
+    f1[DENSITY, i] = rho
+    nn[i] = cnt
+    bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
+    acc = vec3(0.0)
+    if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
+        rho0 = u[U_RHO0]
+        vi = f3[VEL, i]
+        acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
+        w3[i] = (u[U_XSPH] / rho0) * ax
+    f3[ACC, i] = acc
+    return cnt
+
+
 @cached
 @ti.kernel
 def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr: NBR, nn: IDX, gw: GW,
@@ -92,37 +132,12 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     largest neighbour count (the lists grow and the pass reruns when it exceeds them)."""
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
-    for i in range(n):
-        g = load_grid(grid)
-        k = coeffs_from(u, 0)
-        cw = cubic_from(u, U_CUBIC)
-        xi = f3[POS, i]
-        rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
-        rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
-                                    mi, msrc)
-        if ti.static(use_mp):   # mirrors as ghost agents in the lists
-            mr, mS, mQ, mc, cnt = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw)
-            rho += mr
-            S += mS
-            Q += mQ
-            cb += mc * u[U_MFRICTION] / u[U_RHO0]
-        rho += rb
-        S += gb
-        den = S.dot(S) + Q
-        # an agent with (almost) no neighbours and no wall has no factor: den is ~(rho/h)^2 times
-        # the neighbour count in a full neighbourhood
-        alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
-        f1[DENSITY, i] = rho
-        nn[i] = cnt
-        bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
-        acc = vec3(0.0)
-        if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
-            rho0 = u[U_RHO0]
-            vi = f3[VEL, i]
-            acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
-            w3[i] = (u[U_XSPH] / rho0) * ax
-        f3[ACC, i] = acc
-        ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
+    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):   # the largest count: one atomic a block
+        most = 0
+        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+            most = ti.max(most, _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
+                                             use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc))
+        ti.atomic_max(stats[0], ti.cast(most, ti.f32))
     return ti.cast(stats[0], ti.i32)
 
 

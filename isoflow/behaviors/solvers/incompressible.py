@@ -404,6 +404,7 @@ class ImplicitSolver(FluidSolver):
 
     def __init__(self, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
+        backend.ensure()
         self.uniforms = Uniforms(U_SIZE)
         self.ws = Workspace()
         self._stats: dict = {}
