@@ -65,7 +65,7 @@ from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...sdf import SDF3
 from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
-                             gather_mirrors, serial)
+                             gather_mirrors, heavy_block, serial)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -122,7 +122,8 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
 @cached
 @ti.kernel
 def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr: NBR, nn: IDX, gw: GW,
-                alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, serial: ti.template(),
+                alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, block: ti.i32,
+                serial: ti.template(),
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> ti.i32:
@@ -132,9 +133,9 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     largest neighbour count (the lists grow and the pass reruns when it exceeds them)."""
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
-    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):   # the largest count: one atomic a block
+    for blk in range((n + block - 1) // block):   # the largest count: one atomic a block
         most = 0
-        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+        for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             most = ti.max(most, _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
                                              use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc))
         ti.atomic_max(stats[0], ti.cast(most, ti.f32))
@@ -191,7 +192,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 @ti.kernel
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
-               warm: ti.f32, stats: STATS, serial: ti.template()) -> ti.f32:
+               warm: ti.f32, stats: STATS, block: ti.i32, serial: ti.template()) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
     With ``start``, the warm start: agents compressed before any pressure get ``warm`` times
@@ -214,10 +215,10 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, serial)
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
-    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+    for blk in range((n + block - 1) // block):
         omega = u[U_OMEGA]
         tot = 0.0
-        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+        for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density)
             k_now = f1[krow, i] / dtp
             kk[i] = ti.max(k_now + omega * r * alpha[i] / (dt * dt), 0.0) - k_now
@@ -323,7 +324,7 @@ class DFSPH(ImplicitSolver):
         cs = sp.cell_start(s)
         while True:
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
-                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots)
+                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], heavy_block(), ser, *slots)
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)
@@ -374,7 +375,7 @@ class DFSPH(ImplicitSolver):
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
-                             dt, dtp, density, it == 0, warm, ws.stats, ser) * scale
+                             dt, dtp, density, it == 0, warm, ws.stats, heavy_block(), ser) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1

@@ -378,6 +378,13 @@ class Workspace:
         return self.arrays[key]
 
 
+def heavy_block() -> int:
+    """Agents per block of a heavy pass that also reduces (a sum, a largest count): on the CPU a
+    block reduces in registers and flushes with one atomic (REDUCE_BLOCK); on a GPU each agent is
+    its own thread (blocks would leave it a few dozen threads)."""
+    return REDUCE_BLOCK if backend.on_cpu() else 1
+
+
 def serial(n: int) -> bool:
     """The implicit solvers' neighbour passes are heavy: threads from a few thousand agents."""
     return backend.serial(n, heavy=True)

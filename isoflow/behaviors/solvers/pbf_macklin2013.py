@@ -48,7 +48,7 @@ from ...kernels import cubic_lattice_scale
 from ..boundary.common import fluid_spacing
 from ..fluid import U_RHO0, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
-                             listed_sums, serial, viscosity_pass, xsph_pass)
+                             listed_sums, heavy_block, serial, viscosity_pass, xsph_pass)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -87,7 +87,7 @@ def _lambda_of(i: ti.i32, rho: ti.f32, S: vec3, Q: ti.f32, u: ti.template(), k: 
 @cached
 @ti.kernel
 def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, build: ti.template(), nbr: NBR,
-                 nn: IDX, gw: GW, lam: F1, bnd: B4, stats: STATS, serial: ti.template(),
+                 nn: IDX, gw: GW, lam: F1, bnd: B4, stats: STATS, block: ti.i32, serial: ti.template(),
                  use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                  use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                  use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> (ti.f32, ti.f32):
@@ -96,10 +96,10 @@ def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, bui
     stats[0] = 0.0
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
-    for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+    for blk in range((n + block - 1) // block):
         tot = 0.0
         most = 0
-        for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+        for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             g = load_grid(grid)
             k = coeffs_from(u, 0)
             cw = cubic_from(u, U_CUBIC)
@@ -342,7 +342,7 @@ class PBF(ImplicitSolver):
             slots = self._boundaries(0.0)
         while True:
             tot, most = _lambda_pass(s.f3, s.f1, s.n, cs, sp.grid, u, build, ws["nbr"], ws["nn"], ws["gw"], ws["k"],
-                                     ws["bnd"], ws.stats, ser, *slots)
+                                     ws["bnd"], ws.stats, heavy_block(), ser, *slots)
             if not build or most <= ws.cap:
                 return tot
             ws.ensure(s.capacity, grow_to=int(most))
