@@ -45,14 +45,14 @@ def _finite3(v: vec3) -> ti.i32:
 
 
 @ti.func
-def _reset_stats(stats: ti.template()):
+def reset_stats(stats: ti.template()):
     stats[VMAX2] = 0.0
     stats[AMAX2] = 0.0
     stats[NONFINITE] = 0.0
 
 
 @ti.func
-def _stat_terms(x: vec3, v: vec3, a: vec3):
+def stat_terms(x: vec3, v: vec3, a: vec3):
     """This agent's (|v|^2, |a|^2, non-finite) terms of the stats."""
     vm, am, bad = 0.0, 0.0, 0.0
     if _finite3(x) and _finite3(v) and _finite3(a):
@@ -64,7 +64,7 @@ def _stat_terms(x: vec3, v: vec3, a: vec3):
 
 
 @ti.func
-def _flush_stats(stats: ti.template(), vm: ti.f32, am: ti.f32, bad: ti.f32):
+def flush_stats(stats: ti.template(), vm: ti.f32, am: ti.f32, bad: ti.f32):
     ti.atomic_max(stats[VMAX2], vm)
     ti.atomic_max(stats[AMAX2], am)
     if bad > 0.0:
@@ -89,7 +89,7 @@ def leapfrog_pre(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.
 def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                   stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Second half kick; keeps ``acc`` for the next step's first kick; ages agents."""
-    _reset_stats(stats)
+    reset_stats(stats)
     ti.loop_config(serialize=serial)
     for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
@@ -99,9 +99,9 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
             v = f3[VEL, i] + a * (0.5 * dt)
             f3[VEL, i] = v
             f1[AGE, i] += dt
-            tv, ta, tb = _stat_terms(f3[POS, i], v, a)
+            tv, ta, tb = stat_terms(f3[POS, i], v, a)
             vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
-        _flush_stats(stats, vm, am, bad)
+        flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
@@ -110,7 +110,7 @@ def leapfrog_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f3
 def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
                           stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """v += a dt; x += v dt; clears ``acc``; ages agents."""
-    _reset_stats(stats)
+    reset_stats(stats)
     ti.loop_config(serialize=serial)
     for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
@@ -123,9 +123,9 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
             f3[POS, i] = x
             f3[ACC, i] = vec3(0.0)
             f1[AGE, i] += dt
-            tv, ta, tb = _stat_terms(x, v, a)
+            tv, ta, tb = stat_terms(x, v, a)
             vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
-        _flush_stats(stats, vm, am, bad)
+        flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
@@ -134,15 +134,15 @@ def symplectic_euler_post(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, g
 def measure(f3: ND3, n: ti.i32, gx: ti.f32, gy: ti.f32, gz: ti.f32, stats: STATS,
             serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Stats of the current state without stepping (before the first step)."""
-    _reset_stats(stats)
+    reset_stats(stats)
     ti.loop_config(serialize=serial)
     for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
         vm, am, bad = 0.0, 0.0, 0.0
         for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
-            tv, ta, tb = _stat_terms(f3[POS, i], f3[VEL, i], f3[ACC, i] + g)
+            tv, ta, tb = stat_terms(f3[POS, i], f3[VEL, i], f3[ACC, i] + g)
             vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
-        _flush_stats(stats, vm, am, bad)
+        flush_stats(stats, vm, am, bad)
     return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 

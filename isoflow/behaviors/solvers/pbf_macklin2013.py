@@ -39,6 +39,7 @@ import taichi as ti
 
 from ...backend import REDUCE_BLOCK
 from ...kernels import coeffs_from, cubic, cubic_dw_np, cubic_from, cubic_grad, cubic_np
+from ...integrate import flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
 from ...space import GridND, load_grid
@@ -203,9 +204,7 @@ def _finish(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz:
             stats: STATS, serial: ti.template()) -> (ti.f32, ti.f32, ti.f32):
     """Ages; the pressure row p = -lambda rho0 / dt^2 (the constraint's correction as a
     pressure); stats (max |v|^2, max |a|^2 of the next step's forces, non-finite count)."""
-    stats[0] = 0.0
-    stats[1] = 0.0
-    stats[2] = 0.0
+    reset_stats(stats)
     ti.loop_config(serialize=serial)
     for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
@@ -216,18 +215,9 @@ def _finish(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz:
             a = f3[ACC, i] + g
             f1[AGE, i] += dt
             f1[PRESSURE, i] = -lam[i] * rho0 / (dt * dt)
-            ok = 1
-            for d in ti.static(range(3)):
-                if not (ti.abs(x[d]) < 3.0e38 and ti.abs(v[d]) < 3.0e38 and ti.abs(a[d]) < 3.0e38):
-                    ok = 0
-            if ok:
-                vm = ti.max(vm, v.dot(v))
-                am = ti.max(am, a.dot(a))
-            else:
-                bad += 1.0
-        ti.atomic_max(stats[0], vm)
-        ti.atomic_max(stats[1], am)
-        ti.atomic_add(stats[2], bad)
+            tv, ta, tb = stat_terms(x, v, a)
+            vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
+        flush_stats(stats, vm, am, bad)
     return stats[0], stats[1], stats[2]
 
 
