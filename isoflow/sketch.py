@@ -149,12 +149,14 @@ class Sketch(Parametrized):
         return self._shader_values[name]
 
     def particles(self, swarm, shader: str | None = None, *, radius_scale: float = 1.0, color=None,
-                  **shader_values):
+                  style: str | None = None, blend: str | None = None, **shader_values):
         """Draw ``swarm`` this frame with ``shader`` (default ``render.shader``); keyword
-        arguments set the shader's uniforms for this call (over the preset's ``[shader]``)."""
+        arguments set the shader's uniforms for this call (over the preset's ``[shader]``).
+        ``style`` (spheres, liquid, surface) and ``blend`` (opaque, alpha, additive) default
+        to ``render.style`` and ``render.blend``."""
         name = shader or self.render.shader
         values = {**self.shader_values(name).param_values(), **shader_values}
-        self.drawlist.particles(swarm, name, values, radius_scale, color)
+        self.drawlist.particles(swarm, name, values, radius_scale, color, style, blend)
 
     def mesh(self, vertices, faces, color=(0.8, 0.8, 0.8), mode: str = "solid", alpha: float = 0.35):
         """Draw a triangle mesh this frame (mode: solid, wireframe or transparent)."""

@@ -50,14 +50,24 @@ class Particles:
             the shader's defaults. Changing them never recompiles anything.
         radius_scale: multiplies the agents' radius (after ``render.point_scale``).
         color: if given, every agent gets this color and the shader is skipped.
+        style: ``spheres``, ``liquid`` or ``surface`` (None: ``render.style``).
+        blend: for spheres: ``opaque``, ``alpha`` or ``additive`` (None: ``render.blend``).
     """
     swarm: "Swarm"
     shader: str | None = None
     params: dict[str, Any] = field(default_factory=dict)
     radius_scale: float = 1.0
     color: tuple[float, float, float] | None = None
+    style: str | None = None
+    blend: str | None = None
 
     def __post_init__(self):
+        from .settings import BLENDS, STYLES
+        for nm, valid in (("style", STYLES), ("blend", BLENDS)):
+            v = getattr(self, nm)
+            if v is not None and v not in valid:
+                raise RenderError(f"particles({self.swarm.name}).{nm} = {v!r} is not known; expected one of "
+                                  f"{', '.join(valid)}")
         if self.color is not None:
             self.color = _color(self.color, f"particles({self.swarm.name}).color")
         self.radius_scale = float(self.radius_scale)
@@ -152,9 +162,10 @@ class DrawList:
         self.items: list[Particles | Mesh | Lines] = []
 
     def particles(self, swarm: "Swarm", shader: str | None = None, params: dict | None = None,
-                  radius_scale: float = 1.0, color=None) -> Particles:
+                  radius_scale: float = 1.0, color=None, style: str | None = None,
+                  blend: str | None = None) -> Particles:
         """Draw ``swarm``'s alive agents with ``shader`` (see :class:`Particles`)."""
-        item = Particles(swarm, shader, dict(params or {}), radius_scale, color)
+        item = Particles(swarm, shader, dict(params or {}), radius_scale, color, style, blend)
         self.items.append(item)
         return item
 

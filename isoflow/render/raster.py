@@ -55,8 +55,8 @@ from ..uniforms import Uniforms
 from .camera import Camera
 from .drawlist import DrawList, Lines, Mesh, Particles
 from .settings import RenderSettings
-from .shading import (D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_TIME, D_USE_COLOR, DRAW_SLOTS, Particle,
-                      Shader, load_shader, read_uniform)
+from .shading import (D_ATTR, D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_SOFT, D_TIME, D_USE_COLOR,
+                      DRAW_SLOTS, Shader, load_shader, read_uniform)
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -72,7 +72,8 @@ EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 # frame uniform slots
 F_VIEW, F_ORTHO, F_K, F_CX, F_CY, F_NEAR, F_FAR, F_W, F_H = 0, 12, 13, 14, 15, 16, 17, 18, 19
 F_LIGHT, F_AMBIENT, F_SPEC, F_SHINE, F_HALF, F_BG = 20, 23, 24, 25, 26, 29
-FRAME_SLOTS = 32
+F_BLOOM, F_BLOOM_R, F_TRAILS = 32, 33, 34
+FRAME_SLOTS = 40
 # mesh / line uniform slots
 M_COLOR, M_ALPHA, M_WIDTH = 0, 3, 4
 
@@ -135,19 +136,93 @@ def depth_of(buf: ti.template(), x, y):
 
 
 # -- particles ----------------------------------------------------------------------
-def particle_kernel(shader: Shader):
-    """The splat kernel of ``shader`` (built and compiled once per process)."""
-    kern = shader.kernels.get("splat")
+#: blend modes of sphere-style particles (settings.BLENDS order)
+MODE_OPAQUE, MODE_ALPHA, MODE_ADD = 0, 1, 2
+#: channels of the accumulation buffer: 0-2 sum of alpha-weighted colors, 3 sum of alphas,
+#: 4 sum of log(1 - alpha) (transparent meshes and alpha sprites), 5-7 additive light
+ACC_CHANNELS = 8
+
+
+@ti.func
+def _attr(f3: ti.template(), f1: ti.template(), du: ti.template(), slot: ti.template(), dim: ti.template(), i):
+    row = ti.cast(du[slot], ti.i32)
+    if ti.static(dim == 3):
+        return f3[row, i]
+    else:
+        return f1[row, i]
+
+
+def particle_func(shader: Shader):
+    """A ti.func building the shader's particle struct (built-in members, then its ROWS)."""
+    f = shader.kernels.get("particle")
+    if f is not None:
+        return f
+    PT, attrs = shader.particle_struct, shader.attributes
+
+    @ti.func
+    def make(f3: ti.template(), f1: ti.template(), i1: ti.template(), du: ti.template(), i, n, r, depth):
+        vel = f3[VEL, i]
+        return PT(f3[POS, i], vel, f3[ACC, i], f3[COLOR, i], f1[MASS, i], f1[DENSITY, i], f1[PRESSURE, i],
+                  f1[SIZE, i], r, f1[AGE, i], f1[LIFETIME, i], vel.norm(), depth, du[D_TIME], du[D_REST], i,
+                  i1[ID, i], n, *[_attr(f3, f1, du, ti.static(D_ATTR + j), ti.static(attrs[j][1]), i)
+                                  for j in ti.static(range(len(attrs)))])
+
+    shader.kernels["particle"] = make
+    return make
+
+
+@ti.func
+def shade_out(shade: ti.template(), p, u, du: ti.template()):
+    """``shade(p, u)`` as (rgb, alpha, radius scale), whatever of vec3/vec4/vec5 it returns."""
+    out = shade(p, u)
+    rgb = vec3(out[0], out[1], out[2])
+    alpha, rs = 1.0, 1.0
+    if ti.static(out.n >= 4):
+        alpha = out[3]
+    if ti.static(out.n >= 5):
+        rs = out[4]
+    if du[D_USE_COLOR] > 0.5:
+        rgb = vec3(du[D_COLOR], du[D_COLOR + 1], du[D_COLOR + 2])
+    return rgb, ti.math.clamp(alpha, 0.0, 1.0), ti.max(rs, 0.0)
+
+
+@ti.func
+def _sprite(buf: ti.template(), acc: ti.template(), fu: ti.template(), mode: ti.template(),
+            lighting: ti.template(), px, py, d, rgb, a, n):
+    """One fragment of an alpha or additive sprite, behind-opaque fragments dropped."""
+    if d < depth_of(buf, px, py) and a > 0.0:
+        if ti.static(mode == MODE_ALPHA):
+            c = rgb
+            if ti.static(lighting):
+                c = light(fu, rgb, n)
+            a1 = ti.min(a, 0.999)
+            ti.atomic_add(acc[px, py, 0], c.x * a1)
+            ti.atomic_add(acc[px, py, 1], c.y * a1)
+            ti.atomic_add(acc[px, py, 2], c.z * a1)
+            ti.atomic_add(acc[px, py, 3], a1)
+            ti.atomic_add(acc[px, py, 4], ti.log(1.0 - a1))
+        else:
+            ti.atomic_add(acc[px, py, 5], rgb.x * a)
+            ti.atomic_add(acc[px, py, 6], rgb.y * a)
+            ti.atomic_add(acc[px, py, 7], rgb.z * a)
+
+
+def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
+    """The splat kernel of ``shader`` in blend ``mode`` (built and compiled once per process)."""
+    key = "splat" if mode == MODE_OPAQUE else ("splat", mode)
+    kern = shader.kernels.get(key)
     if kern is not None:
         return kern
     shade, UT, layout, lighting = shader.shade, shader.uniform_struct, shader.layout, shader.lighting
+    make = particle_func(shader)
 
     @cached
     @ti.kernel
-    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, serial: ti.template()):
+    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, acc: ACCB, serial: ti.template()):
         W = ti.cast(fu[F_W], ti.i32)
         H = ti.cast(fu[F_H], ti.i32)
         near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
+        soft = du[D_SOFT]
         u = UT(*[read_uniform(du, ti.static(L[0]), ti.static(L[1]), ti.static(L[2])) for L in ti.static(layout)])
         ti.loop_config(serialize=serial)
         for i in range(n):
@@ -158,34 +233,35 @@ def particle_kernel(shader: Shader):
             r = du[D_DEFAULT_SIZE] * du[D_RADIUS]
             if size > 0.0:
                 r = size * du[D_RADIUS]
-            if depth - r > near and depth - r < far and r > 0.0:
+            if depth > near and depth - r < far and r > 0.0:
+                p = make(f3, f1, i1, du, i, n, r, depth)
+                rgb, alpha, rs = shade_out(shade, p, u, du)
+                r *= rs
                 s = to_screen(fu, v)
                 sx, sy = s.x, s.y
                 rp = r * k
                 if fu[F_ORTHO] < 0.5:
                     rp = rp / depth
-                if ti.abs(sx) < 1.0e7 and ti.abs(sy) < 1.0e7 and rp < 1.0e6:
+                if depth - r > near and r > 0.0 and ti.abs(sx) < 1.0e7 and ti.abs(sy) < 1.0e7 and rp < 1.0e6:
                     x0 = ti.max(0, ti.cast(ti.floor(sx - rp), ti.i32))
                     x1 = ti.min(W - 1, ti.cast(ti.floor(sx + rp), ti.i32))
                     y0 = ti.max(0, ti.cast(ti.floor(sy - rp), ti.i32))
                     y1 = ti.min(H - 1, ti.cast(ti.floor(sy + rp), ti.i32))
                     if x0 <= x1 and y0 <= y1:
-                        vel = f3[VEL, i]
-                        p = Particle(pos=pos, vel=vel, acc=f3[ACC, i], color=f3[COLOR, i], mass=f1[MASS, i],
-                                     density=f1[DENSITY, i], pressure=f1[PRESSURE, i], size=size, radius=r,
-                                     age=f1[AGE, i], lifetime=f1[LIFETIME, i], speed=vel.norm(), depth=depth,
-                                     time=du[D_TIME], rest_density=du[D_REST], index=i, id=i1[ID, i], n=n)
-                        base = shade(p, u)
-                        if du[D_USE_COLOR] > 0.5:
-                            base = vec3(du[D_COLOR], du[D_COLOR + 1], du[D_COLOR + 2])
                         if rp < 0.75:  # under a pixel: its centre pixel, facing the camera
                             cx = ti.cast(ti.floor(sx), ti.i32)
                             cy = ti.cast(ti.floor(sy), ti.i32)
                             if 0 <= cx < W and 0 <= cy < H:
-                                c = base
-                                if ti.static(lighting):
-                                    c = light(fu, base, vec3(0.0, 0.0, 1.0))
-                                emit(buf, cx, cy, pack(depth - r, c))
+                                if ti.static(mode == MODE_OPAQUE):
+                                    c = rgb
+                                    if ti.static(lighting):
+                                        c = light(fu, rgb, vec3(0.0, 0.0, 1.0))
+                                    emit(buf, cx, cy, pack(depth - r, c))
+                                else:
+                                    # the sprite's light spread over its area: mean falloff x pi rp^2
+                                    cover = ti.min(1.0, 3.14159265 * rp * rp * (1.0 - soft + soft / 3.0))
+                                    _sprite(buf, acc, fu, mode, lighting, cx, cy, depth - r, rgb, alpha * cover,
+                                            vec3(0.0, 0.0, 1.0))
                         else:
                             inv = 1.0 / rp
                             for px in range(x0, x1 + 1):
@@ -197,16 +273,23 @@ def particle_kernel(shader: Shader):
                                     yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
                                     for py in range(ya, yb + 1):
                                         dy = (py + 0.5 - sy) * inv
-                                        nz = ti.sqrt(ti.max(1.0 - dx * dx - dy * dy, 0.0))
+                                        q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                        nz = ti.sqrt(1.0 - q2)
                                         d = depth - r * nz
-                                        # early depth test: light only fragments in front
-                                        if (ti.cast(ti.bit_cast(d, ti.u32), ti.u64) << ti.u64(32)) < buf[px, py]:
-                                            c = base
-                                            if ti.static(lighting):
-                                                c = light(fu, base, vec3(dx, dy, nz))
-                                            ti.atomic_min(buf[px, py], pack(d, c))
+                                        if ti.static(mode == MODE_OPAQUE):
+                                            # early depth test: light only fragments in front
+                                            if (ti.cast(ti.bit_cast(d, ti.u32), ti.u64) << ti.u64(32)) < buf[px, py]:
+                                                c = rgb
+                                                if ti.static(lighting):
+                                                    c = light(fu, rgb, vec3(dx, dy, nz))
+                                                ti.atomic_min(buf[px, py], pack(d, c))
+                                        else:
+                                            w = 1.0 - q2
+                                            f = 1.0 - soft + soft * w * w
+                                            _sprite(buf, acc, fu, mode, lighting, px, py, d, rgb, alpha * f,
+                                                    vec3(dx, dy, nz))
 
-    shader.kernels["splat"] = splat
+    shader.kernels[key] = splat
     return splat
 
 
@@ -216,6 +299,7 @@ def colorize_kernel(shader: Shader):
     if kern is not None:
         return kern
     shade, UT, layout = shader.shade, shader.uniform_struct, shader.layout
+    make = particle_func(shader)
 
     @ti.kernel
     def colorize(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, pos_out: ti.template(),
@@ -223,21 +307,15 @@ def colorize_kernel(shader: Shader):
         u = UT(*[read_uniform(du, ti.static(L[0]), ti.static(L[1]), ti.static(L[2])) for L in ti.static(layout)])
         for i in range(n):
             pos = f3[POS, i]
-            vel = f3[VEL, i]
             size = f1[SIZE, i]
             r = du[D_DEFAULT_SIZE] * du[D_RADIUS]
             if size > 0.0:
                 r = size * du[D_RADIUS]
-            p = Particle(pos=pos, vel=vel, acc=f3[ACC, i], color=f3[COLOR, i], mass=f1[MASS, i],
-                         density=f1[DENSITY, i], pressure=f1[PRESSURE, i], size=size, radius=r,
-                         age=f1[AGE, i], lifetime=f1[LIFETIME, i], speed=vel.norm(), depth=-to_view(fu, pos).z,
-                         time=du[D_TIME], rest_density=du[D_REST], index=i, id=i1[ID, i], n=n)
-            c = shade(p, u)
-            if du[D_USE_COLOR] > 0.5:
-                c = vec3(du[D_COLOR], du[D_COLOR + 1], du[D_COLOR + 2])
+            p = make(f3, f1, i1, du, i, n, r, -to_view(fu, pos).z)
+            rgb, alpha, rs = shade_out(shade, p, u, du)
             pos_out[i] = pos
-            col_out[i] = ti.math.clamp(c, 0.0, 1.0)
-            rad_out[i] = r
+            col_out[i] = ti.math.clamp(rgb, 0.0, 1.0)
+            rad_out[i] = r * rs
 
     shader.kernels["colorize"] = colorize
     return colorize
@@ -411,32 +489,97 @@ def line_kernel(pts: V3, ns: ti.i32, fu: FU, lu: FU, buf: BUF, serial: ti.templa
 def _clear(buf: BUF, acc: ACCB):
     for x, y in buf:
         buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
-        for k in ti.static(range(5)):
+        for k in ti.static(range(ACC_CHANNELS)):
             acc[x, y, k] = 0.0
 
 
 @cached
 @ti.kernel
-def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, fu: FU, serial: ti.template()):
-    """Background, transparent blend, write both images, clear the buffers."""
+def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, first: ti.i32):
+    """One separable Gaussian pass (x when ``first``, reading the additive channels 5-7; else y)."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    R = ti.cast(fu[F_BLOOM_R], ti.i32)
+    sigma = ti.max(0.5 * R, 0.5)
+    q = ti.exp(-1.0 / (2.0 * sigma * sigma))
+    norm = 1.0
+    g, step = 1.0, q
+    for j in range(1, R + 1):
+        g *= step
+        step *= q * q
+        norm += 2.0 * g
+    for x, y in ti.ndrange(W, H):
+        c = vec3(0.0)
+        if first:
+            c = vec3(src[x, y, 5], src[x, y, 6], src[x, y, 7])
+        else:
+            c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
+        g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
+        for j in range(1, R + 1):
+            g *= step
+            step *= q * q
+            if first:
+                xa, xb = ti.max(x - j, 0), ti.min(x + j, W - 1)
+                c += g * (vec3(src[xa, y, 5], src[xa, y, 6], src[xa, y, 7]) +
+                          vec3(src[xb, y, 5], src[xb, y, 6], src[xb, y, 7]))
+            else:
+                ya, yb = ti.max(y - j, 0), ti.min(y + j, H - 1)
+                c += g * (vec3(src[x, ya, 0], src[x, ya, 1], src[x, ya, 2]) +
+                          vec3(src[x, yb, 0], src[x, yb, 1], src[x, yb, 2]))
+        c /= norm
+        for k in ti.static(range(3)):
+            dst[x, y, k] = c[k]
+
+
+@cached
+@ti.kernel
+def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail: ACCB, fu: FU,
+             serial: ti.template()):
+    """Background, transparent blend, additive light and bloom, trails; write both images, clear."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
     W = ti.cast(fu[F_W], ti.i32)
+    bloom = fu[F_BLOOM]
+    decay = fu[F_TRAILS]
     ti.loop_config(serialize=serial)
     for x, y in ti.ndrange(W, H):
         v = buf[x, y]
         q = bgq
+        fg = False
         if v != ti.u64(0xFFFFFFFFFFFFFFFF):
             rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
             q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
+            fg = True
         wa = acc[x, y, 3]
-        if wa > 0.0:
-            cover = 1.0 - ti.exp(acc[x, y, 4])
-            avg = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2]) / wa
-            c = ti.cast(q, ti.f32) / 255.0 * (1.0 - cover) + avg * cover
+        add = vec3(acc[x, y, 5], acc[x, y, 6], acc[x, y, 7])
+        raw = add.max() > 0.0
+        if bloom > 0.0:
+            add += bloom * vec3(glow[x, y, 0], glow[x, y, 1], glow[x, y, 2])
+        lit = add.max() > 0.5 / 255.0
+        if wa > 0.0 or raw or lit or decay > 0.0:
+            c = ti.cast(q, ti.f32) / 255.0
+            if wa > 0.0:
+                cover = 1.0 - ti.exp(acc[x, y, 4])
+                avg = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2]) / wa
+                c = c * (1.0 - cover) + avg * cover
+                fg = True
+            if lit:
+                c += add
+                fg = True
+            if decay > 0.0:
+                # what was drawn here last stays, fading to the background by `decay` a frame
+                if fg:
+                    c = ti.math.clamp(c, 0.0, 1.0)
+                    for k in ti.static(range(3)):
+                        trail[x, y, k] = c[k]
+                    trail[x, y, 3] = 1.0
+                else:
+                    w = trail[x, y, 3] * decay
+                    trail[x, y, 3] = w
+                    c = bg + (vec3(trail[x, y, 0], trail[x, y, 1], trail[x, y, 2]) - bg) * w
             q = ti.cast(ti.math.clamp(c, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
-            for k in ti.static(range(5)):
+            for k in ti.static(range(ACC_CHANNELS)):
                 acc[x, y, k] = 0.0
         # GGUI's canvas truncates f*255: store (q + 0.5)/255 so it reads back exactly q
         img[x, y] = ti.min((ti.cast(q, ti.f32) + 0.5) / 255.0, 1.0)
@@ -493,8 +636,12 @@ class Renderer:
         # ndarray.to_numpy() of the same 2.7 MB took ~20 ms here)
         self._u8 = np.zeros((H, W, 3), np.uint8)
         self._buf = ti.ndarray(ti.u64, (W, H))
-        self._acc = ti.ndarray(ti.f32, (W, H, 5))
+        self._acc = ti.ndarray(ti.f32, (W, H, ACC_CHANNELS))
         _clear(self._buf, self._acc)
+        self._none = ti.ndarray(ti.f32, (1, 1, 4))   # stands in for the glow / trail buffers while unused
+        self._glow = None       # bloom: two (W, H, 3) buffers, made on first use
+        self._trail = None      # trails: (W, H, 4) last color and its weight, made on first use
+        self._liquid = None     # the liquid passes' buffers (liquid.LiquidPass), made on first use
         self._fu = Uniforms(FRAME_SLOTS)
         self._slots: dict[tuple, _Slot] = {}
         self._shaders: dict[str, Shader] = {}
@@ -529,6 +676,7 @@ class Renderer:
         fu.set(F_AMBIENT, [settings.ambient, settings.specular, settings.shininess])
         fu.set(F_HALF, half)
         fu.set(F_BG, settings.background if background is None else background)
+        fu.set(F_BLOOM, [0.0, settings.bloom_radius, settings.trails])
         fu.sync()
         return fu.host
 
@@ -539,13 +687,30 @@ class Renderer:
         return s
 
     def render(self, drawlist: DrawList, camera: Camera, settings: RenderSettings) -> None:
-        """Draw ``drawlist`` as seen by ``camera``; the result is in :attr:`image` / :meth:`to_numpy`."""
+        """Draw ``drawlist`` as seen by ``camera``; the result is in :attr:`image` / :meth:`to_numpy`.
+
+        Order: opaque things (spheres, surface meshes, solid meshes, lines) in the list's
+        order, then liquids (they refract what is behind them), then what blends (transparent
+        meshes, alpha and additive sprites, order independent), then bloom and the resolve.
+        """
         self.frame_uniforms(camera, settings, drawlist.background)
         fu = self._fu.device
-        later: list[tuple[int, Mesh]] = []
+        later: list[tuple[int, Any]] = []
+        liquids: list[tuple[int, Particles]] = []
+        additive = False
         for k, item in enumerate(drawlist.items):
             if isinstance(item, Particles):
-                self._particles(k, item, drawlist, settings, fu)
+                style = item.style or settings.style
+                blend = item.blend or settings.blend
+                if style == "liquid":
+                    liquids.append((k, item))
+                elif style == "surface":
+                    self._surface(k, item, settings, fu)
+                elif blend == "opaque":
+                    self._particles(k, item, drawlist, settings, fu, MODE_OPAQUE)
+                else:
+                    later.append((k, item))
+                    additive = additive or blend == "additive"
             elif isinstance(item, Mesh):
                 if item.mode == "transparent":
                     later.append((k, item))
@@ -557,21 +722,78 @@ class Renderer:
                 self._lines(k, item, fu)
             else:
                 raise RenderError(f"cannot draw {type(item).__name__}; a DrawList holds Particles, Mesh, Lines")
+        for k, item in liquids:
+            self._liquid_draw(k, item, settings, fu)
         for k, item in later:
-            self._mesh(k, item, fu, 1)
-        _resolve(self.image, self._u8, self._buf, self._acc, fu, self._serial_px)
+            if isinstance(item, Mesh):
+                self._mesh(k, item, fu, 1)
+            else:
+                mode = MODE_ADD if (item.blend or settings.blend) == "additive" else MODE_ALPHA
+                self._particles(k, item, drawlist, settings, fu, mode)
+        glow = trail = self._none
+        if additive and settings.bloom > 0.0:
+            if self._glow is None:
+                self._glow = (ti.ndarray(ti.f32, (self.width, self.height, 3)),
+                              ti.ndarray(ti.f32, (self.width, self.height, 3)))
+            _bloom_pass(self._acc, self._glow[0], fu, 1)
+            _bloom_pass(self._glow[0], self._glow[1], fu, 0)
+            glow = self._glow[1]
+            self._fu.set(F_BLOOM, settings.bloom)
+            fu = self._fu.sync()
+        if settings.trails > 0.0:
+            if self._trail is None:
+                self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
+                self._trail.fill(0.0)
+            trail = self._trail
+        _resolve(self.image, self._u8, self._buf, self._acc, glow, trail, fu, self._serial_px)
         self.frames += 1
 
-    def _particles(self, k: int, item: Particles, dl: DrawList, settings: RenderSettings, fu) -> None:
+    def trail_weight(self) -> np.ndarray | None:
+        """The trails' weight per pixel (1 where drawn this frame, times ``render.trails`` for
+        each frame since), ``(H, W)`` rows top-first; None before trails were on."""
+        if self._trail is None:
+            return None
+        return np.flipud(self._trail.to_numpy()[..., 3].T)
+
+    @property
+    def liquid(self):
+        """The liquid passes' buffers (normals and depths of the last liquid draw), or None."""
+        return self._liquid
+
+    def _particles(self, k: int, item: Particles, dl: DrawList, settings: RenderSettings, fu,
+                   mode: int = MODE_OPAQUE) -> None:
         sw = item.swarm
         if sw.n == 0:
             return
         sh, slot = self.particle_uniforms(k, item, settings, dl.time)
-        kern = particle_kernel(sh)
+        kern = particle_kernel(sh, mode)
         try:
-            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, backend.serial(sw.n, heavy=True))
+            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, self._acc,
+                 backend.serial(sw.n, heavy=True))
         except ti.TaichiCompilationError as e:
             raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
+
+    def _agent_radius(self, sw, settings: RenderSettings, item: Particles) -> float:
+        """The drawn radius of the swarm's first agent (the liquid filter's length scale)."""
+        size = float(sw.f1[SIZE, 0]) if sw.n else 0.0
+        return (size if size > 0.0 else float(settings.point_size)) * settings.point_scale * item.radius_scale
+
+    def _liquid_draw(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
+        from .liquid import LiquidPass, L_SLOTS
+        sw = item.swarm
+        if sw.n == 0:
+            return
+        if self._liquid is None:
+            self._liquid = LiquidPass(self.width, self.height)
+        slot = self._slot(("q", k))
+        if slot.uni.host.shape[0] < L_SLOTS:
+            slot.uni = Uniforms(L_SLOTS)
+        self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item), sw.rest_density)
+        self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._acc, settings.liquid_iterations,
+                          backend.serial(sw.n, heavy=True), self._serial_px)
+
+    def _surface(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
+        raise RenderError("style 'surface' is not available in this build")
 
     def particle_uniforms(self, k: int, item: Particles, settings: RenderSettings, time: float):
         """The shader of draw item ``k`` and its slot, with the draw uniforms (radius, size,
@@ -587,6 +809,10 @@ class Renderer:
         h[D_COLOR:D_COLOR + 3] = item.color if item.color is not None else (0.0, 0.0, 0.0)
         h[D_TIME] = time
         h[D_REST] = item.swarm.rest_density
+        h[D_SOFT] = settings.softness
+        if sh.attributes:
+            rows = sh.attribute_rows(item.swarm)
+            h[D_ATTR:D_ATTR + len(rows)] = rows
         sh.pack(item.params, h)
         return sh, slot
 

@@ -23,6 +23,11 @@ from ..errors import RenderError
 from ..params import Param, Parametrized
 
 BACKENDS = ("ggui", "raster", "ggui-scene")
+#: how a swarm is drawn (``render.style``, or ``style=`` of a draw): lit spheres, a screen-space liquid surface,
+#: or a reconstructed surface mesh (pysplashsurf)
+STYLES = ("spheres", "liquid", "surface")
+#: how sphere-style particles combine with what is behind them (``render.blend``, or ``blend=`` of a draw)
+BLENDS = ("opaque", "alpha", "additive")
 X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower",
                 "veryslow")
 
@@ -50,6 +55,45 @@ class RenderSettings(Parametrized):
     ambient = Param(0.3, min=0.0, max=1.0, doc="light reaching surfaces facing away from the light")
     specular = Param(0.25, min=0.0, max=1.0, doc="strength of the Blinn-Phong highlight")
     shininess = Param(40.0, min=1.0, max=1000.0, doc="Blinn-Phong exponent: larger = smaller highlight")
+    style = Param("spheres", choices=STYLES,
+                  doc="how swarms are drawn (a draw's style= wins): spheres, liquid (screen-space surface with "
+                      "refraction and reflection), surface (pysplashsurf mesh)")
+    blend = Param("opaque", choices=BLENDS,
+                  doc="sphere-style blending (a draw's blend= wins): opaque lit spheres, alpha (soft sprites, "
+                      "order-independent), additive (soft glowing sprites)")
+    softness = Param(1.0, min=0.0, max=1.0, doc="alpha/additive sprites: 0 hard discs, 1 soft edges (1 - q^2)^2")
+    bloom = Param(0.0, min=0.0, max=20.0, doc="glow of additive sprites: strength of their blurred copy added")
+    bloom_radius = Param(8, min=1, max=64, doc="bloom blur radius in pixels (Gaussian, sigma = radius / 2)")
+    trails = Param(0.0, min=0.0, max=0.999,
+                   doc="trail decay per frame: what was drawn fades to the background by this factor each "
+                       "frame (0 = no trails)")
+    liquid_color = Param((0.3, 0.62, 0.85), min=0.0, max=1.0,
+                         doc="liquid: color light keeps after crossing liquid_depth of liquid (Beer-Lambert)")
+    liquid_depth = Param(0.25, min=1e-6, max=1e6, doc="liquid: thickness (world units) that tints light to liquid_color")
+    liquid_scatter = Param(0.3, min=0.0, max=1.0,
+                           doc="liquid: light scattered back by thick liquid, as a fraction of liquid_color")
+    liquid_refraction = Param(0.6, min=0.0, max=10.0,
+                              doc="liquid: how far the background seen through it shifts (x thickness)")
+    liquid_fresnel = Param(0.02, min=0.0, max=1.0, doc="liquid: reflectance facing the camera (water 0.02)")
+    liquid_radius = Param(1.5, min=0.1, max=10.0,
+                          doc="liquid: splat radius as a multiple of the agent's radius (closes gaps)")
+    liquid_smoothing = Param(2.5, min=0.0, max=20.0,
+                             doc="liquid: depth filter radius as a multiple of the agent's radius (0 = off)")
+    liquid_range = Param(1.0, min=0.01, max=20.0,
+                         doc="liquid: narrow-range filter: depths differing by more than this x radius are "
+                             "another layer (not blurred across)")
+    liquid_iterations = Param(2, min=0, max=8, doc="liquid: passes of the depth filter")
+    liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
+    spray_speed = Param(2.5, min=0.0, max=1e6,
+                        doc="liquid: agents faster than this (units/s) whose density is low are spray")
+    spray_density = Param(0.45, min=0.0, max=10.0,
+                          doc="liquid: agents below this fraction of the rest density (and fast) are spray, "
+                              "drawn as soft white sprites (0 = no spray)")
+    sky_zenith = Param((0.32, 0.5, 0.78), min=0.0, max=1.0, doc="liquid: reflected sky color overhead")
+    sky_horizon = Param((0.85, 0.9, 0.95), min=0.0, max=1.0, doc="liquid: reflected sky color at the horizon")
+    sky_ground = Param((0.22, 0.2, 0.18), min=0.0, max=1.0, doc="liquid: reflected color below the horizon")
+    sky_image = Param("", doc="liquid: an equirectangular PNG/JPG/HDR reflected instead of the gradient sky "
+                              "('' = gradient)")
     crf = Param(18, min=0, max=51, doc="H.264 constant rate factor: 0 lossless, 18 visually lossless, 51 worst")
     preset = Param("medium", choices=X264_PRESETS, doc="x264 speed preset: slower = smaller file, same quality")
 

@@ -15,13 +15,23 @@ so a sketch can override a built-in shader). The file needs:
   docs, set from presets and ``--set`` as ``shader.<name>`` and shown as sliders;
   floats, ints, bools, vectors and strings with ``choices`` (passed as the index
   of the choice) are allowed;
-* ``@ti.func def shade(p, u)`` returning a ``vec3`` color in [0, 1], where ``p``
+* ``@ti.func def shade(p, u)`` returning a ``vec3`` color in [0, 1], a 4-vector
+  ``(r, g, b, alpha)`` or a 5-vector ``(r, g, b, alpha, radius_scale)`` (helpers
+  :func:`rgba` and :func:`rgba_radius`): alpha weighs the agent in the ``alpha`` and
+  ``additive`` blend modes (the ``opaque`` mode ignores it) and ``radius_scale``
+  multiplies its drawn radius; ``p``
   is a :data:`Particle` (``p.pos``, ``p.vel``, ``p.acc``, ``p.color``, ``p.mass``,
   ``p.density``, ``p.pressure``, ``p.size``, ``p.radius``, ``p.age``,
   ``p.lifetime``, ``p.speed``, ``p.depth`` (distance along the view axis),
   ``p.time``, ``p.rest_density``, ``p.index``, ``p.id``, ``p.n``) and ``u`` a
   struct with one member per entry of ``params``;
-* optionally ``LIGHTING = False`` to skip the sphere lighting (flat colors).
+* optionally ``LIGHTING = False`` to skip the sphere lighting (flat colors);
+* optionally ``ROWS = ("temperature", ...)`` (or ``{"temperature": 1, "wind": 3}``):
+  per-agent rows a behavior or sketch added with ``swarm.add_param`` (floats of
+  dimension 1, or 3-vectors), read into ``p.temperature`` ... A swarm drawn with
+  such a shader must have those rows (the error names the ones it has); at most
+  :data:`MAX_ATTRIBUTES`. The rows' positions travel as uniforms, so one compiled
+  shader serves every swarm.
 
 Do not put ``from __future__ import annotations`` in a shader file (Taichi needs
 real annotations). Example (``shaders/height.py``)::
@@ -190,15 +200,31 @@ def palette_np(name: str, t) -> np.ndarray:
 
 
 # -- what a shader sees ---------------------------------------------------------------
-#: the particle a shader's ``shade(p, u)`` receives
-Particle = ti.types.struct(pos=vec3, vel=vec3, acc=vec3, color=vec3, mass=ti.f32, density=ti.f32,
-                           pressure=ti.f32, size=ti.f32, radius=ti.f32, age=ti.f32, lifetime=ti.f32,
-                           speed=ti.f32, depth=ti.f32, time=ti.f32, rest_density=ti.f32, index=ti.i32,
-                           id=ti.i32, n=ti.i32)
 
-#: per-draw uniform slots in front of a shader's own values (see raster.py)
-D_RADIUS, D_DEFAULT_SIZE, D_USE_COLOR, D_COLOR, D_TIME, D_REST = 0, 1, 2, 3, 6, 7
-DRAW_SLOTS = 8
+PARTICLE_MEMBERS = dict(pos=vec3, vel=vec3, acc=vec3, color=vec3, mass=ti.f32, density=ti.f32,
+                        pressure=ti.f32, size=ti.f32, radius=ti.f32, age=ti.f32, lifetime=ti.f32,
+                        speed=ti.f32, depth=ti.f32, time=ti.f32, rest_density=ti.f32, index=ti.i32,
+                        id=ti.i32, n=ti.i32)
+#: the particle a shader's ``shade(p, u)`` receives (a shader with ROWS gets these members and its own)
+Particle = ti.types.struct(**PARTICLE_MEMBERS)
+
+#: per-draw uniform slots in front of a shader's own values (see raster.py); D_ATTR.. hold the
+#: rows of the shader's ROWS in the drawn swarm
+D_RADIUS, D_DEFAULT_SIZE, D_USE_COLOR, D_COLOR, D_TIME, D_REST, D_SOFT, D_ATTR = 0, 1, 2, 3, 6, 7, 8, 9
+MAX_ATTRIBUTES = 8
+DRAW_SLOTS = D_ATTR + MAX_ATTRIBUTES
+
+
+@ti.func
+def rgba(c, a):
+    """``shade``'s return value for a color ``c`` (vec3) with opacity ``a``."""
+    return ti.Vector([c[0], c[1], c[2], a], dt=ti.f32)
+
+
+@ti.func
+def rgba_radius(c, a, s):
+    """``shade``'s return value for color ``c``, opacity ``a`` and radius scale ``s``."""
+    return ti.Vector([c[0], c[1], c[2], a, s], dt=ti.f32)
 
 
 @ti.func
@@ -314,6 +340,9 @@ class Shader:
             p.name = k
             self.params[k] = p
         self.lighting = bool(getattr(module, "LIGHTING", True))
+        self.attributes = self._attributes(getattr(module, "ROWS", ()))
+        self.particle_struct = ti.types.struct(**PARTICLE_MEMBERS, **{
+            k: (vec3 if d == 3 else ti.f32) for k, d in self.attributes})
         members, layout, off = {}, [], DRAW_SLOTS
         for k, p in self.params.items():
             if p.kind == "vec":
@@ -339,6 +368,37 @@ class Shader:
 
     def __repr__(self) -> str:
         return f"Shader({self.name!r}, {self.path})"
+
+    def _attributes(self, spec) -> tuple[tuple[str, int], ...]:
+        where = f"shader {self.name!r} ({self.path}): ROWS"
+        items = list(spec.items()) if isinstance(spec, dict) else [(k, 1) for k in spec] \
+            if isinstance(spec, (tuple, list)) else None
+        if items is None:
+            raise RenderError(f"{where} = {spec!r}: expected a tuple of row names or a dict {{name: 1 or 3}}")
+        if len(items) > MAX_ATTRIBUTES:
+            raise RenderError(f"{where}: {len(items)} rows, at most {MAX_ATTRIBUTES}")
+        for k, d in items:
+            if not isinstance(k, str) or not k.isidentifier() or k in PARTICLE_MEMBERS:
+                raise RenderError(f"{where}: {k!r} must be an identifier other than the built-in members "
+                                  f"({', '.join(PARTICLE_MEMBERS)})")
+            if d not in (1, 3):
+                raise RenderError(f"{where}: {k!r} has dimension {d!r}; expected 1 or 3")
+        return tuple((k, int(d)) for k, d in items)
+
+    def attribute_rows(self, swarm) -> list[float]:
+        """The rows of :attr:`attributes` in ``swarm`` (RenderError naming the rows it has)."""
+        out = []
+        for k, d in self.attributes:
+            a = swarm.attrs.get(k)
+            want = "f3" if d == 3 else "f1"
+            if a is None or a.group != want or a.dim != d:
+                have = ", ".join(f"{nm} ({x.dim})" for nm, x in swarm.attrs.items() if x.group != "i1")
+                got = "has none" if a is None else f"has it with dimension {a.dim} ({a.group})"
+                raise RenderError(f"shader {self.name!r} ({self.path}) reads p.{k} (dimension {d}) but swarm "
+                                  f"{swarm.name!r} {got}; its float rows: {have} (add it with "
+                                  f"swarm.add_param({k!r}, {d}))")
+            out.append(float(a.row))
+        return out
 
     def key(self, param: str) -> str:
         return f"shader.{param}"

@@ -1,0 +1,459 @@
+"""The ``liquid`` style: a screen-space liquid surface (van der Laan, Green & Sainz 2009; Truong & Yuksel 2018).
+
+Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels:
+
+1. **Splat** (one thread per agent): every non-spray agent writes the depth of its sphere
+   (radius ``render.liquid_radius`` times its own, so that neighbours overlap) into a
+   ``u32`` depth buffer with ``atomic_min`` (a positive f32's bits order like the number),
+   only where it is in front of what is already drawn; and adds its chord length
+   ``2 r sqrt(1 - q^2)`` to a half-resolution **thickness** buffer. The screen box of the
+   splats is kept, and the pixel passes run over that box only.
+2. **Narrow-range filter** (one thread per pixel, x then y, ``render.liquid_iterations``
+   times): a Gaussian of radius ``render.liquid_smoothing`` agent radii (in pixels at the
+   pixel's depth, at most ``render.liquid_max_filter``); a sample farther than
+   ``render.liquid_range`` radii behind the centre is another layer and skipped, one
+   farther in front is clamped to that range, so the filter smooths the sphere bumps
+   without blurring a splash into the surface behind it (Truong & Yuksel's idea, in a
+   separable form). Empty pixels stay empty: the silhouette does not grow.
+3. **Shade** (per pixel): the normal from the smoothed depth (of the two one-sided
+   differences the one with the smaller depth step, so edges do not bend it); Schlick's
+   Fresnel mixes the reflected sky (a gradient ``render.sky_*``, or the equirectangular
+   image ``render.sky_image``) with the refracted background (the pixel behind, shifted
+   by ``n.xy`` times ``render.liquid_refraction`` times the thickness) seen through
+   Beer-Lambert absorption ``exp(-sigma t)``, with ``sigma = -ln(liquid_color) / liquid_depth``,
+   plus light scattered back by thick liquid and a Blinn-Phong highlight of the render's light.
+   The result goes into the frame's packed depth+colour buffer, so meshes, sprites and
+   trails after it see the liquid like any opaque surface.
+4. **Spray** (per agent, after the surface): agents whose density is below
+   ``render.spray_density`` of the rest density and whose speed is above ``render.spray_speed``
+   are soft white alpha sprites instead of liquid.
+
+The frame uniforms are :mod:`isoflow.render.raster`'s; this module's own go in one small
+f32 array per draw (slots ``L_*``).
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from ..errors import RenderError
+from ..swarm import DENSITY, ND1, ND3, POS, SIZE, VEL
+from .raster import (ACCB, BUF, F_BG, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC, F_VIEW, F_W,
+                     FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
+from ..launch import cached
+
+vec3 = ti.math.vec3
+U32 = ti.types.ndarray(dtype=ti.u32, ndim=2)
+F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+F3D = ti.types.ndarray(dtype=ti.f32, ndim=3)
+I1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+EMPTY32 = 0xFFFFFFFF
+
+# per-draw slots
+(L_RADIUS, L_DEFAULT_SIZE, L_SPLAT, L_SPRAY_SPEED, L_SPRAY_DENS, L_FILTER, L_RANGE, L_MAXF, L_SIGMA,
+ L_SCATTER, L_REFR, L_F0, L_ZENITH, L_HORIZON, L_GROUND, L_SKYIMG, L_ITER) = \
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 14, 15, 16, 19, 22, 25, 26
+L_SLOTS = 32
+
+
+@cached
+@ti.kernel
+def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: F2, acc: ACCB,
+                 box: I1, phase: ti.i32, serial: ti.template()):
+    """phase 0: depth and thickness of the liquid agents; phase 1: the spray as soft sprites."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    TW, TH = thick.shape[0], thick.shape[1]
+    near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
+    ti.loop_config(serialize=serial)
+    for i in range(n):
+        pos = f3[POS, i]
+        v = to_view(fu, pos)
+        depth = -v.z
+        size = f1[SIZE, i]
+        r = lu[L_DEFAULT_SIZE] * lu[L_RADIUS]
+        if size > 0.0:
+            r = size * lu[L_RADIUS]
+        dens = f1[DENSITY, i]
+        spray = lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS] and \
+            f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
+        if phase == 0:
+            r *= lu[L_SPLAT]
+        if (phase == 0) != spray and depth - r > near and depth - r < far and r > 0.0:
+            s = to_screen(fu, v)
+            sx, sy = s.x, s.y
+            rp = r * k
+            if fu[F_ORTHO] < 0.5:
+                rp = rp / depth
+            if ti.abs(sx) < 1.0e7 and ti.abs(sy) < 1.0e7 and rp < 1.0e6:
+                rq = ti.max(rp, 0.75)   # a splat covers at least its centre pixel
+                x0 = ti.max(0, ti.cast(ti.floor(sx - rq), ti.i32))
+                x1 = ti.min(W - 1, ti.cast(ti.floor(sx + rq), ti.i32))
+                y0 = ti.max(0, ti.cast(ti.floor(sy - rq), ti.i32))
+                y1 = ti.min(H - 1, ti.cast(ti.floor(sy + rq), ti.i32))
+                if x0 <= x1 and y0 <= y1:
+                    inv = 1.0 / rq
+                    if phase == 0:
+                        ti.atomic_min(box[0], x0)
+                        ti.atomic_min(box[1], y0)
+                        ti.atomic_max(box[2], x1)
+                        ti.atomic_max(box[3], y1)
+                    for px in range(x0, x1 + 1):
+                        dx = (px + 0.5 - sx) * inv
+                        if dx * dx < 1.0:
+                            h = ti.sqrt(1.0 - dx * dx) * rq
+                            ya = ti.max(y0, ti.cast(ti.ceil(sy - h - 0.5), ti.i32))
+                            yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
+                            for py in range(ya, yb + 1):
+                                dy = (py + 0.5 - sy) * inv
+                                q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                nz = ti.sqrt(1.0 - q2)
+                                d = depth - r * nz
+                                if phase == 0:
+                                    if d < depth_of(buf, px, py):
+                                        ti.atomic_min(zbuf[px, py], ti.bit_cast(d, ti.u32))
+                                else:
+                                    w = 1.0 - q2
+                                    _sprite(buf, acc, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
+                                            0.85 * w * w, vec3(dx, dy, nz))
+                    if phase == 0:
+                        # thickness at half resolution: the chord through the sphere, behind-opaque skipped
+                        hx, hy = 0.5 * sx, 0.5 * sy
+                        hr = 0.5 * rq
+                        hinv = 1.0 / hr
+                        tx0 = ti.max(0, ti.cast(ti.floor(hx - hr), ti.i32))
+                        tx1 = ti.min(TW - 1, ti.cast(ti.floor(hx + hr), ti.i32))
+                        ty0 = ti.max(0, ti.cast(ti.floor(hy - hr), ti.i32))
+                        ty1 = ti.min(TH - 1, ti.cast(ti.floor(hy + hr), ti.i32))
+                        # the sphere's volume over the wider splat: 2 a^3 / b^2 for agent radius a, splat b
+                        chord = 2.0 * r / (lu[L_SPLAT] * lu[L_SPLAT] * lu[L_SPLAT])
+                        for tx in range(tx0, tx1 + 1):
+                            for ty in range(ty0, ty1 + 1):
+                                ex = (tx + 0.5 - hx) * hinv
+                                ey = (ty + 0.5 - hy) * hinv
+                                e2 = ex * ex + ey * ey
+                                if e2 < 1.0:
+                                    bx = ti.min(2 * tx, W - 1)
+                                    by = ti.min(2 * ty, H - 1)
+                                    if depth - r < depth_of(buf, bx, by):
+                                        ti.atomic_add(thick[tx, ty], chord * ti.sqrt(1.0 - e2))
+
+
+@cached
+@ti.kernel
+def liquid_depth(zbuf: U32, za: F2, box: I1):
+    """The splatted depths as floats (0 where no liquid)."""
+    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+        b = zbuf[x, y]
+        z = 0.0
+        if b != ti.u32(0xFFFFFFFF):
+            z = ti.bit_cast(b, ti.f32)
+        za[x, y] = z
+
+
+@cached
+@ti.kernel
+def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.i32):
+    """One separable pass of the narrow-range Gaussian along ``axis`` (0 = x, 1 = y)."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    k = fu[F_K]
+    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+        z0 = src[x, y]
+        out = z0
+        if z0 > 0.0:
+            rpx = lu[L_FILTER] * k
+            if fu[F_ORTHO] < 0.5:
+                rpx = rpx / z0
+            R = ti.min(ti.cast(rpx, ti.i32), ti.cast(lu[L_MAXF], ti.i32))
+            if R >= 1:
+                sigma = ti.max(0.5 * rpx, 0.5)
+                q = ti.exp(-1.0 / (2.0 * sigma * sigma))
+                thr = lu[L_RANGE]
+                g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
+                acc, wsum = z0, 1.0
+                for j in range(1, R + 1):
+                    g *= step
+                    step *= q * q
+                    for sgn in ti.static((-1, 1)):
+                        xs, ys = x, y
+                        if axis == 0:
+                            xs = x + sgn * j
+                        else:
+                            ys = y + sgn * j
+                        if 0 <= xs < W and 0 <= ys < H:
+                            zs = src[xs, ys]
+                            if zs > 0.0 and zs <= z0 + thr:
+                                acc += g * ti.max(zs, z0 - thr)
+                                wsum += g
+                out = acc / wsum
+        dst[x, y] = out
+
+
+@cached
+@ti.kernel
+def thickness_blur(src: F2, dst: F2, box: I1, axis: ti.i32, R: ti.i32):
+    """A separable box blur of the half-resolution thickness over the liquid's box (the splats'
+    chords summed give a grid-patterned thickness; blurred it reads as depth of liquid)."""
+    TW, TH = src.shape[0], src.shape[1]
+    for tx, ty in ti.ndrange((ti.max(box[0] // 2 - R, 0), ti.min(box[2] // 2 + R + 1, TW)),
+                             (ti.max(box[1] // 2 - R, 0), ti.min(box[3] // 2 + R + 1, TH))):
+        acc = 0.0
+        for j in range(-R, R + 1):
+            xs, ys = tx, ty
+            if axis == 0:
+                xs = ti.math.clamp(tx + j, 0, TW - 1)
+            else:
+                ys = ti.math.clamp(ty + j, 0, TH - 1)
+            acc += src[xs, ys]
+        dst[tx, ty] = acc / (2 * R + 1)
+
+
+@ti.func
+def _view_pos(fu: ti.template(), x, y, z):
+    k = fu[F_K]
+    s = 1.0 / k
+    if fu[F_ORTHO] < 0.5:
+        s = z / k
+    W = fu[F_W]
+    H = fu[F_H]
+    return vec3((x + 0.5 - 0.5 * W) * s, (y + 0.5 - 0.5 * H) * s, -z)
+
+
+@ti.func
+def _sky(lu: ti.template(), sky: ti.template(), d):
+    """The environment seen in world direction ``d`` (unit)."""
+    c = vec3(0.0)
+    if lu[L_SKYIMG] > 0.5:
+        SH, SW = sky.shape[0], sky.shape[1]
+        uu = 0.5 + ti.atan2(d.x, -d.z) / (2.0 * math.pi)
+        vv = ti.acos(ti.math.clamp(d.y, -1.0, 1.0)) / math.pi
+        ix = ti.min(ti.cast(uu * SW, ti.i32), SW - 1)
+        iy = ti.min(ti.cast(vv * SH, ti.i32), SH - 1)
+        c = vec3(sky[iy, ix, 0], sky[iy, ix, 1], sky[iy, ix, 2])
+    else:
+        zen = vec3(lu[L_ZENITH], lu[L_ZENITH + 1], lu[L_ZENITH + 2])
+        hor = vec3(lu[L_HORIZON], lu[L_HORIZON + 1], lu[L_HORIZON + 2])
+        gnd = vec3(lu[L_GROUND], lu[L_GROUND + 1], lu[L_GROUND + 2])
+        if d.y >= 0.0:
+            c = hor + (zen - hor) * ti.sqrt(d.y)
+        else:
+            c = hor + (gnd - hor) * ti.min(1.0, ti.sqrt(-d.y * 4.0))
+    return c
+
+
+@ti.func
+def _color_at(buf: ti.template(), fu: ti.template(), x, y):
+    v = buf[x, y]
+    c = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
+    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+        rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+        c = vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
+                 ti.cast((rgb >> 16) & 255, ti.f32)) / 255.0
+    return c
+
+
+@cached
+@ti.kernel
+def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu: FU, lu: FU, box: I1):
+    """Normals from the smoothed depth; Fresnel, refraction, absorption; into ``lcol``."""
+    W = ti.cast(fu[F_W], ti.i32)
+    H = ti.cast(fu[F_H], ti.i32)
+    TW, TH = thick.shape[0], thick.shape[1]
+    k = fu[F_K]
+    persp = fu[F_ORTHO] < 0.5
+    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+        z = za[x, y]
+        if z > 0.0:
+            P = _view_pos(fu, x, y, z)
+            ddx = vec3(1.0, 0.0, 0.0)
+            ddy = vec3(0.0, 1.0, 0.0)
+            zr = za[x + 1, y] if x + 1 < W else 0.0
+            zl = za[x - 1, y] if x > 0 else 0.0
+            zu = za[x, y + 1] if y + 1 < H else 0.0
+            zd = za[x, y - 1] if y > 0 else 0.0
+            if zr > 0.0 and (zl <= 0.0 or ti.abs(zr - z) <= ti.abs(z - zl)):
+                ddx = _view_pos(fu, x + 1, y, zr) - P
+            elif zl > 0.0:
+                ddx = P - _view_pos(fu, x - 1, y, zl)
+            if zu > 0.0 and (zd <= 0.0 or ti.abs(zu - z) <= ti.abs(z - zd)):
+                ddy = _view_pos(fu, x, y + 1, zu) - P
+            elif zd > 0.0:
+                ddy = P - _view_pos(fu, x, y - 1, zd)
+            nv = ddx.cross(ddy)
+            V = vec3(0.0, 0.0, 1.0)
+            if persp:
+                V = (-P).normalized()
+            n = V
+            if nv.norm() > 0.0:
+                n = nv.normalized()
+            if n.dot(V) < 0.0:
+                n = -n
+            ndv = ti.max(n.dot(V), 0.0)
+            F0 = lu[L_F0]
+            m = 1.0 - ndv
+            F = F0 + (1.0 - F0) * m * m * m * m * m
+            Rv = 2.0 * ndv * n - V
+            # view -> world: the transpose of the view rotation
+            Rw = vec3(fu[F_VIEW + 0] * Rv.x + fu[F_VIEW + 4] * Rv.y + fu[F_VIEW + 8] * Rv.z,
+                      fu[F_VIEW + 1] * Rv.x + fu[F_VIEW + 5] * Rv.y + fu[F_VIEW + 9] * Rv.z,
+                      fu[F_VIEW + 2] * Rv.x + fu[F_VIEW + 6] * Rv.y + fu[F_VIEW + 10] * Rv.z)
+            refl = _sky(lu, sky, Rw.normalized())
+            t = thick[ti.min(x // 2, TW - 1), ti.min(y // 2, TH - 1)]
+            scale = k
+            if persp:
+                scale = k / z
+            off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -64.0, 64.0)
+            bx = ti.math.clamp(ti.cast(ti.round(x + off.x), ti.i32), 0, W - 1)
+            by = ti.math.clamp(ti.cast(ti.round(y + off.y), ti.i32), 0, H - 1)
+            behind = _color_at(buf, fu, bx, by)
+            sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
+            T = ti.exp(-sig * t)
+            scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
+            body = behind * T + scat * (1.0 - T)
+            h = vec3(fu[F_HALF], fu[F_HALF + 1], fu[F_HALF + 2])
+            xh = ti.max(n.dot(h), 0.0)
+            shine = 4.0 * fu[F_SHINE]
+            c = body * (1.0 - F) + refl * F + fu[F_SPEC] * xh / (shine - shine * xh + xh)
+            lcol[x, y] = pack(z, c)
+            nrm[x, y, 0], nrm[x, y, 1], nrm[x, y, 2] = n.x, n.y, n.z
+
+
+@cached
+@ti.kernel
+def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1):
+    """The shaded liquid into the frame buffer (nearest wins); clear the liquid buffers."""
+    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+        v = lcol[x, y]
+        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+            ti.atomic_min(buf[x, y], v)
+            lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+        zbuf[x, y] = ti.u32(0xFFFFFFFF)
+    TW, TH = thick.shape[0], thick.shape[1]
+    for tx, ty in ti.ndrange((ti.max(box[0] // 2 - 8, 0), ti.min(box[2] // 2 + 9, TW)),
+                             (ti.max(box[1] // 2 - 8, 0), ti.min(box[3] // 2 + 9, TH))):
+        thick[tx, ty] = 0.0
+
+
+@cached
+@ti.kernel
+def liquid_reset(za: F2, zb: F2, nrm: F3D, box: I1):
+    """Zero the float buffers over the previous draw's box (the pixel passes read one pixel around it)."""
+    W, H = za.shape[0], za.shape[1]
+    for x, y in ti.ndrange((ti.max(box[0] - 1, 0), ti.min(box[2] + 2, W)),
+                           (ti.max(box[1] - 1, 0), ti.min(box[3] + 2, H))):
+        za[x, y] = 0.0
+        zb[x, y] = 0.0
+        for c in ti.static(range(3)):
+            nrm[x, y, c] = 0.0
+
+
+@cached
+@ti.kernel
+def liquid_clear(lcol: BUF, zbuf: U32, thick: F2, nrm: F3D):
+    for x, y in lcol:
+        lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+        zbuf[x, y] = ti.u32(0xFFFFFFFF)
+        for c in ti.static(range(3)):
+            nrm[x, y, c] = 0.0
+    for x, y in thick:
+        thick[x, y] = 0.0
+
+
+def load_sky(path: str) -> np.ndarray:
+    """An equirectangular image as float32 (H, W, 3) in [0, 1] (HDR values clipped at 1)."""
+    import imageio.v3 as iio
+    try:
+        img = np.asarray(iio.imread(path))
+    except Exception as e:
+        raise RenderError(f"render.sky_image = {path!r} cannot be read ({type(e).__name__}: {e}); give a "
+                          f"PNG, JPG or HDR equirectangular image, or '' for the gradient sky") from None
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise RenderError(f"render.sky_image = {path!r}: shape {img.shape} is not an RGB image")
+    img = img[..., :3]
+    if img.dtype == np.uint8:
+        out = img.astype(np.float32) / 255.0
+    elif img.dtype == np.uint16:
+        out = img.astype(np.float32) / 65535.0
+    else:
+        out = img.astype(np.float32)
+    return np.ascontiguousarray(np.clip(out, 0.0, 1.0), np.float32)
+
+
+class LiquidPass:
+    """The buffers of the liquid passes for one image size (made on the first liquid draw)."""
+
+    def __init__(self, width: int, height: int):
+        W, H = width, height
+        self.W, self.H = W, H
+        self.zbuf = ti.ndarray(ti.u32, (W, H))
+        self.za = ti.ndarray(ti.f32, (W, H))
+        self.zb = ti.ndarray(ti.f32, (W, H))
+        self.thick = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))
+        self.thick2 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))
+        self.lcol = ti.ndarray(ti.u64, (W, H))
+        self.nrm = ti.ndarray(ti.f32, (W, H, 3))
+        self.box = ti.ndarray(ti.i32, 4)
+        self._box0 = np.array([W, H, -1, -1], np.int32)
+        self._full = np.array([0, 0, W - 1, H - 1], np.int32)
+        self.sky = ti.ndarray(ti.f32, (1, 1, 3))
+        self.sky_path = ""
+        liquid_clear(self.lcol, self.zbuf, self.thick, self.nrm)
+        self.box.from_numpy(self._full)
+        liquid_reset(self.za, self.zb, self.nrm, self.box)
+
+    def set_sky(self, path: str) -> bool:
+        path = str(path or "")
+        if path != self.sky_path:
+            if path:
+                img = load_sky(path)
+                self.sky = ti.ndarray(ti.f32, img.shape)
+                self.sky.from_numpy(img)
+            self.sky_path = path
+        return bool(path)
+
+    def uniforms(self, lu, settings, item, radius: float, rest_density: float) -> None:
+        h = lu.host
+        h[L_RADIUS] = settings.point_scale * item.radius_scale
+        h[L_DEFAULT_SIZE] = settings.point_size
+        h[L_SPLAT] = settings.liquid_radius
+        h[L_SPRAY_SPEED] = settings.spray_speed
+        h[L_SPRAY_DENS] = settings.spray_density * rest_density
+        h[L_FILTER] = settings.liquid_smoothing * radius if settings.liquid_iterations > 0 else 0.0
+        h[L_RANGE] = settings.liquid_range * radius
+        h[L_MAXF] = settings.liquid_max_filter
+        tint = np.clip(np.asarray(settings.liquid_color, np.float64), 1e-4, 1.0)
+        h[L_SIGMA:L_SIGMA + 3] = -np.log(tint) / float(settings.liquid_depth)
+        h[L_SCATTER:L_SCATTER + 3] = np.asarray(settings.liquid_color) * settings.liquid_scatter
+        h[L_REFR] = settings.liquid_refraction
+        h[L_F0] = settings.liquid_fresnel
+        h[L_ZENITH:L_ZENITH + 3] = settings.sky_zenith
+        h[L_HORIZON:L_HORIZON + 3] = settings.sky_horizon
+        h[L_GROUND:L_GROUND + 3] = settings.sky_ground
+        h[L_SKYIMG] = 1.0 if self.set_sky(settings.sky_image) else 0.0
+        h[L_ITER] = settings.liquid_iterations
+
+    def draw(self, sw, fu, lu, buf, acc, iterations: int, serial, serial_px) -> None:
+        """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``."""
+        liquid_reset(self.za, self.zb, self.nrm, self.box)
+        self.box.from_numpy(self._box0)
+        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, serial)
+        liquid_depth(self.zbuf, self.za, self.box)
+        thickness_blur(self.thick, self.thick2, self.box, 0, 3)
+        thickness_blur(self.thick2, self.thick, self.box, 1, 3)
+        for _ in range(int(iterations)):
+            liquid_filter(self.za, self.zb, fu, lu, self.box, 0)
+            liquid_filter(self.zb, self.za, fu, lu, self.box, 1)
+        liquid_shade(self.za, self.thick, buf, self.lcol, self.nrm, self.sky, fu, lu, self.box)
+        liquid_commit(self.lcol, buf, self.zbuf, self.thick, self.box)
+        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, serial)
+
+    def normals(self) -> np.ndarray:
+        """The view-space normals of the last liquid draw, (H, W, 3) rows top-first (0 where none)."""
+        return np.flipud(np.transpose(self.nrm.to_numpy(), (1, 0, 2)))
+
+    def depth(self) -> np.ndarray:
+        """The smoothed depths of the last liquid draw, (H, W) rows top-first (0 where no liquid)."""
+        return np.flipud(self.za.to_numpy().T)

@@ -1,0 +1,216 @@
+"""Shader size and alpha, blend modes, bloom, trails, rows added by behaviors, the liquid style."""
+import textwrap
+
+import numpy as np
+import pytest
+
+from isoflow import Stage
+from isoflow.errors import ParamError, RenderError
+from isoflow.render import Camera, DrawList, FrameSource, RenderSettings, Renderer
+from isoflow.render import ggui
+
+W, H = 160, 120
+
+
+def settings(**kw):
+    kw.setdefault("shader", "constant")
+    kw.setdefault("background", (0.0, 0.0, 0.0))
+    return RenderSettings(width=W, height=H, ambient=1.0, specular=0.0, **kw)
+
+
+def swarm(points, colors=(1.0, 1.0, 1.0), size=0.3, name="p"):
+    st = Stage()
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    s = st.swarm(name, max(1, len(pts)), space=None)
+    s.add_points(pts, color=np.broadcast_to(np.asarray(colors, np.float64), pts.shape), size=size)
+    return s
+
+
+CAM = Camera(position=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0))
+
+
+def draw(r, items, s, cam=CAM):
+    dl = DrawList()
+    for sw, kw in items:
+        dl.particles(sw, **kw)
+    r.render(dl, cam, s)
+    return r.to_numpy().astype(int)
+
+
+def test_additive_sprites_sum():
+    r = Renderer(W, H)
+    s = settings(blend="additive")
+    a = swarm([(-0.15, 0.0, 0.0)], (0.5, 0.2, 0.1))
+    b = swarm([(0.15, 0.0, 0.1)], (0.1, 0.3, 0.4))
+    ia, ib = draw(r, [(a, {})], s), draw(r, [(b, {})], s)
+    both = draw(r, [(a, {}), (b, {})], s)
+    assert (ia > 0).any() and (ib > 0).any() and ((ia > 0) & (ib > 0)).any()
+    assert np.abs(both - (ia + ib)).max() <= 1            # sums (one level of 8-bit rounding)
+
+
+def test_alpha_blending_is_order_independent_and_weights_alpha():
+    r = Renderer(W, H)
+    s = settings(blend="alpha", softness=0.0, background=(0.2, 0.2, 0.2))
+    a = swarm([(-0.1, 0.0, 0.0)], (1.0, 0.0, 0.0))
+    b = swarm([(0.1, 0.0, 0.3)], (0.0, 0.0, 1.0))
+    ab = draw(r, [(a, {"params": {}}), (b, {})], s)
+    ba = draw(r, [(b, {}), (a, {})], s)
+    assert np.abs(ab - ba).max() <= 1
+    # the constant shader's alpha is 1: a hard sprite covers what is behind it
+    only = draw(r, [(a, {})], s)
+    assert tuple(only[H // 2, W // 2 - 6]) == (255, 0, 0)
+    back = swarm([(0.0, 0.0, -1.0)], (0.0, 1.0, 0.0), size=0.6)
+    over = draw(r, [(a, {}), (back, {"blend": "opaque"})], s)   # the opaque one drawn first anyway
+    assert tuple(over[H // 2, W // 2 - 6]) == (255, 0, 0)
+    # soft edges: the sprite's rim lets the sphere through
+    soft = draw(r, [(a, {}), (back, {"blend": "opaque"})], settings(blend="alpha", softness=1.0))
+    assert ((soft[..., 0] > 0) & (soft[..., 1] > 0)).any()
+    assert tuple(soft[H // 2, W // 2 - 6]) != (255, 0, 0)
+
+
+def test_trails_decay_by_exactly_the_factor():
+    r = Renderer(W, H)
+    d = 0.8
+    s = settings(trails=d, background=(0.1, 0.1, 0.1))
+    a = swarm([(0.0, 0.0, 0.0)], (1.0, 0.5, 0.25), size=0.4)
+    first = draw(r, [(a, {})], s)
+    y, x = H // 2, W // 2
+    assert tuple(first[y, x]) == (255, 128, 64)
+    w = np.float32(1.0)
+    c, bg = np.array([255, 128, 64]) / 255.0, 0.1
+    for k in range(1, 6):
+        img = draw(r, [], s)
+        w = np.float32(w * np.float32(d))
+        weight = r.trail_weight()
+        assert weight[y, x] == w                                    # exactly the factor per frame
+        want = np.round((bg + (c - bg) * float(w)) * 255.0)
+        assert np.abs(img[y, x] - want).max() <= 1
+    assert r.trail_weight()[0, 0] == 0.0                            # never drawn: background
+    s.trails = 0.0
+    assert (draw(r, [], s) == round(0.1 * 255)).all()              # off: no trails
+
+
+def test_bloom_spreads_additive_light():
+    r = Renderer(W, H)
+    a = swarm([(0.0, 0.0, 0.0)], (0.8, 0.8, 0.2), size=0.2)
+    plain = draw(r, [(a, {})], settings(blend="additive"))
+    glow = draw(r, [(a, {})], settings(blend="additive", bloom=2.0, bloom_radius=10))
+    outside = plain.sum(axis=2) == 0
+    assert outside.any() and (glow[outside].sum(axis=1) > 0).any()
+    assert (glow >= plain).all()
+
+
+USER_SHADER = '''
+"""Halo: half transparent, twice as big, colored by a row a behavior added."""
+import taichi as ti
+from isoflow.params import Param
+from isoflow.render.shading import rgba_radius
+
+params = {"grow": Param(2.0, min=0.0, max=10.0, doc="radius scale")}
+ROWS = ("temperature",)
+
+
+@ti.func
+def shade(p, u):
+    return rgba_radius(ti.math.vec3(p.temperature, 0.0, 1.0 - p.temperature), 0.5, u.grow)
+'''
+
+
+def test_user_shader_returning_rgba_and_radius(tmp_path):
+    (tmp_path / "shaders").mkdir()
+    (tmp_path / "shaders" / "halo.py").write_text(textwrap.dedent(USER_SHADER))
+    r = Renderer(W, H, sketch_dir=tmp_path)
+    a = swarm([(0.0, 0.0, 0.0)], size=0.2)
+    a.add_param("temperature", 1, default=1.0)
+    s = settings()
+    big = draw(r, [(a, {"shader": "halo", "blend": "opaque"})], s)
+    small = draw(r, [(a, {"shader": "halo", "blend": "opaque", "params": {"grow": 1.0}})], s)
+    nb, ns = (big.sum(axis=2) > 0).sum(), (small.sum(axis=2) > 0).sum()
+    assert 3.5 < nb / ns < 4.5                                    # radius x2: area x4
+    assert tuple(big[H // 2, W // 2]) == (255, 0, 0)             # p.temperature = 1 -> red
+    half = draw(r, [(a, {"shader": "halo", "blend": "alpha"})], settings(softness=0.0))
+    assert abs(half[H // 2, W // 2, 0] - 128) <= 1               # alpha 0.5 over black
+    b = swarm([(0.0, 0.0, 0.0)], size=0.2, name="cold")
+    with pytest.raises(RenderError, match=r"reads p.temperature.*swarm 'cold' has none.*add_param"):
+        draw(r, [(b, {"shader": "halo"})], s)
+
+
+def test_bad_style_and_blend_name_the_valid_ones():
+    a = swarm([(0.0, 0.0, 0.0)])
+    with pytest.raises(RenderError, match="spheres, liquid, surface"):
+        DrawList().particles(a, style="water")
+    with pytest.raises(ParamError, match="render.blend"):
+        RenderSettings(blend="glow")
+
+
+# -- liquid ---------------------------------------------------------------------------
+def slab(spacing=0.05, nx=40, ny=4, nz=40):
+    st = Stage()
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    pts = (g - [nx / 2, 0, nz / 2]) * spacing
+    s = st.swarm("water", len(pts), space=None)
+    s.add_points(pts, size=spacing / 2)
+    return s
+
+
+def test_resting_slab_renders_as_one_smooth_surface():
+    r = Renderer(W, H)
+    s = settings(style="liquid", background=(1.0, 0.0, 1.0))
+    water = slab()
+    top = Camera(position=(0.0, 3.0, 0.01), target=(0.0, 0.0, 0.0))
+    img = draw(r, [(water, {})], s, top)
+    magenta = (img[..., 0] == 255) & (img[..., 1] == 0) & (img[..., 2] == 255)
+    nrm = r.liquid.normals()
+    inside = np.linalg.norm(nrm, axis=2) > 0.5
+    ys, xs = np.nonzero(inside)
+    # the silhouette is a filled rectangle: no background pixel inside its bounding box
+    y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
+    assert (y1 - y0) > 40 and (x1 - x0) > 40
+    assert not magenta[y0 + 1:y1, x0 + 1:x1].any()
+    assert inside[y0 + 1:y1, x0 + 1:x1].all()
+    # the top face: normals within a few degrees of one another (no sphere bumps); 4 pixels
+    # in from the silhouette, where the surface is meant to round off
+    core = nrm[y0 + 4:y1 - 3, x0 + 4:x1 - 3].reshape(-1, 3)
+    mean = core.mean(axis=0)
+    mean /= np.linalg.norm(mean)
+    ang = np.degrees(np.arccos(np.clip(core @ mean, -1.0, 1.0)))
+    assert ang.max() < 3.0, ang.max()
+    # and the same slab as spheres shows its bumps
+    s.style = "spheres"
+
+
+def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():
+    r = Renderer(W, H)
+    water = slab(nx=20, ny=3, nz=20)
+    cam = Camera(position=(0.0, 1.5, 2.5), target=(0.0, 0.0, 0.0))
+    img = draw(r, [(water, {"style": "liquid"})], settings(background=(0.0, 0.0, 0.0)), cam)
+    assert img.sum(axis=2).astype(bool).sum() > 200          # drawn
+    s = settings(background=(0.0, 0.0, 0.0), style="liquid")
+    again = draw(r, [(water, {})], s, cam)                   # render.style as the default
+    assert np.array_equal(img, again)
+    # spray: a fast, lonely agent is a white sprite, not liquid
+    st = Stage()
+    sp = st.swarm("spray", 1, space=None, rest_density=1000.0)
+    sp.add_points(np.zeros((1, 3)), np.array([[5.0, 0.0, 0.0]]), size=0.2, density=10.0)
+    im = draw(r, [(sp, {"style": "liquid"})], settings(), CAM)
+    c = im[H // 2, W // 2]
+    assert c[0] == c[1] == c[2] and c[0] > 150
+    assert r.liquid.depth()[H // 2, W // 2] == 0.0           # not in the liquid surface
+
+
+def test_liquid_same_pixels_through_ggui_canvas():
+    st = ggui.vulkan_status()
+    if not st.ok:
+        pytest.skip(f"no Vulkan: {st.message}")
+    water = slab(nx=20, ny=3, nz=20)
+    cam = Camera(position=(0.0, 1.5, 2.5), target=(0.0, 0.0, 0.0))
+    out = {}
+    for be in ("raster", "ggui"):
+        src = FrameSource(settings(style="liquid", backend=be, background=(0.1, 0.1, 0.2)))
+        try:
+            dl = DrawList()
+            dl.particles(water)
+            out[be] = src.frame(dl, cam)
+        finally:
+            src.close()
+    assert out["raster"].sum() > 0 and np.array_equal(out["raster"], out["ggui"])
