@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("ggui", "raster", "ggui-scene"),
                    help="ggui: off-screen GGUI canvas; raster: no Vulkan needed; ggui-scene: GGUI's own 3D scene")
     r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
+    r.add_argument("--export-surface", metavar="DIR",
+                   help="also write each frame's fluid surface meshes as DIR/<swarm>_<frame>.ply (pysplashsurf)")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
 
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
@@ -171,7 +173,8 @@ def _dispatch(args, ap) -> int:
         _init(args)
         from .output import render_to_file
         run = _runner(args)
-        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles)
+        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
+                             surface_dir=args.export_surface)
         if res.interrupted:
             if res.path is None:
                 print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)

@@ -17,7 +17,8 @@ def default_output(runner) -> Path:
     return Path("renders") / f"{name}.mp4"
 
 
-def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None):
+def render_to_file(runner, output=None, *, progress: bool = True, export_dir=None, frames: int | None = None,
+                   surface_dir=None):
     """Render every frame of ``runner``'s sketch to ``output`` (default :func:`default_output`).
 
     Returns the :class:`~isoflow.render.RenderResult`. Ctrl-C (KeyboardInterrupt, also one
@@ -35,7 +36,8 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
         return runner.draw(i)
 
     result = render_frames(out, draw, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
-                           export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True)
+                           export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True,
+                           surface_dir=surface_dir)
     if result.note:
         print(f"note: {result.note}", file=sys.stderr)
     if result.path is None and not result.interrupted:

@@ -123,7 +123,7 @@ class RenderResult:
 def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, settings: RenderSettings, *,
                   frames: int | None = None, sketch_dir=None, export_dir=None, stage=None,
                   progress: bool = True, source: FrameSource | None = None,
-                  fallback: bool = False) -> RenderResult:
+                  fallback: bool = False, surface_dir=None) -> RenderResult:
     """Render ``frames`` (default ``settings.frame_count()``) frames to ``output``.
 
     ``draw(i)`` advances the simulation to frame ``i`` and returns its :class:`DrawList`
@@ -131,7 +131,10 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     as PLY (all swarms of ``stage`` if given, else the swarms drawn). Ctrl-C stops
     cleanly: the video written so far is finished and kept (``interrupted=True``).
     Any other error removes the partial output and propagates. ``fallback``: see
-    :class:`FrameSource`.
+    :class:`FrameSource`. ``surface_dir``: also write each frame's surface meshes
+    (``<swarm>_<frame>.ply``, :mod:`~isoflow.render.surface`) of the swarms drawn in the
+    ``liquid`` or ``surface`` style (all drawn swarms when none is); removed again if the
+    render fails.
     """
     n = int(frames if frames is not None else settings.frame_count())
     kind = output_kind(output)
@@ -142,6 +145,11 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     writer = open_output(output, src.width, src.height, settings.fps, crf=settings.crf, preset=settings.preset)
     try:
         exporter = ParticleExporter(export_dir) if export_dir else None
+        if surface_dir:
+            from .surface import SurfaceExporter
+            surfaces = SurfaceExporter(surface_dir, settings)
+        else:
+            surfaces = None
     except BaseException:
         writer.abort()
         raise
@@ -163,12 +171,18 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
                 exporter.export(stage if stage is not None else
                                 list({id(it.swarm): it.swarm for it in dl.items
                                       if isinstance(it, Particles)}.values()), i)
+            if surfaces is not None:
+                drawn = [it for it in dl.items if isinstance(it, Particles)]
+                fluid = [it for it in drawn if (it.style or settings.style) in ("liquid", "surface")]
+                surfaces.export(list({id(it.swarm): it.swarm for it in (fluid or drawn)}.values()), i)
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt:
         interrupted = True
     except BaseException:
         writer.abort()
+        if surfaces is not None:
+            surfaces.remove()
         raise
     finally:
         if bar is not None:
@@ -181,7 +195,7 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     else:
         writer.abort()
     return RenderResult(path, writer.frames, time.perf_counter() - t0, interrupted,
-                        exporter.files if exporter else [], src.note)
+                        (exporter.files if exporter else []) + (surfaces.files if surfaces else []), src.note)
 
 
 # -- benchmark ----------------------------------------------------------------------

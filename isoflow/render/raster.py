@@ -793,7 +793,13 @@ class Renderer:
                           backend.serial(sw.n, heavy=True), self._serial_px)
 
     def _surface(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
-        raise RenderError("style 'surface' is not available in this build")
+        """A pysplashsurf mesh of the swarm, drawn like a solid mesh (flat-lit)."""
+        from .surface import reconstruct
+        v, f, _ = reconstruct(item.swarm, settings, item.radius_scale)
+        if len(f) == 0:
+            return
+        color = item.color if item.color is not None else settings.surface_color
+        self._mesh(k, Mesh(v, f, color=color), fu, 0)
 
     def particle_uniforms(self, k: int, item: Particles, settings: RenderSettings, time: float):
         """The shader of draw item ``k`` and its slot, with the draw uniforms (radius, size,

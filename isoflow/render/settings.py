@@ -94,6 +94,14 @@ class RenderSettings(Parametrized):
     sky_ground = Param((0.22, 0.2, 0.18), min=0.0, max=1.0, doc="liquid: reflected color below the horizon")
     sky_image = Param("", doc="liquid: an equirectangular PNG/JPG/HDR reflected instead of the gradient sky "
                               "('' = gradient)")
+    surface_smoothing_length = Param(2.0, min=0.5, max=10.0,
+                                     doc="surface: SPH smoothing length of the reconstruction, x agent radius")
+    surface_cube_size = Param(0.6, min=0.1, max=4.0,
+                              doc="surface: marching-cubes cell size, x agent radius (smaller = finer, slower)")
+    surface_iso = Param(0.6, min=0.01, max=2.0,
+                        doc="surface: iso value of the color field where the surface is drawn")
+    surface_smoothing_iters = Param(10, min=0, max=200, doc="surface: weighted Laplacian smoothing passes of the mesh")
+    surface_color = Param((0.3, 0.55, 0.8), min=0.0, max=1.0, doc="surface: color of the reconstructed mesh")
     crf = Param(18, min=0, max=51, doc="H.264 constant rate factor: 0 lossless, 18 visually lossless, 51 worst")
     preset = Param("medium", choices=X264_PRESETS, doc="x264 speed preset: slower = smaller file, same quality")
 
