@@ -2,7 +2,7 @@
 import taichi as ti
 
 from isoflow.params import Param
-from isoflow.render.shading import PALETTE_NAMES, palette
+from isoflow.render.shading import PALETTE_NAMES, palette, rgba
 
 ATTRIBUTES = ("speed", "density", "pressure", "age", "life", "height", "x", "z", "depth", "mass", "id")
 
@@ -13,6 +13,7 @@ params = {
     "high": Param(1.0, min=-1e12, max=1e12, doc="attribute value shown as the palette's end"),
     "palette": Param("viridis", choices=PALETTE_NAMES, doc="color palette"),
     "reverse": Param(False, doc="run the palette backwards"),
+    "opacity": Param(1.0, min=0.0, max=1.0, doc="alpha of each agent in the alpha and additive blend modes"),
 }
 
 
@@ -45,4 +46,4 @@ def shade(p, u):
     t = (v - u.low) / (u.high - u.low) if u.high != u.low else 0.5
     if u.reverse:
         t = 1.0 - t
-    return palette(t, u.palette)
+    return rgba(palette(t, u.palette), u.opacity)

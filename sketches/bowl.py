@@ -46,6 +46,7 @@ class Bowl(Sketch):
                 "shader.palette": "ocean", "shader.low": -2.0, "shader.high": 4.0,
                 "render.background": (0.82, 0.85, 0.9),
                 "camera.position": (1.05, 1.1, 1.3), "camera.target": (0.0, 0.36, 0.0), "camera.fov": 40.0}
+    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: preset bowl_spheres
 
     def setup(self):
         s = float(self.spacing)

@@ -59,6 +59,7 @@ class DamBreak(Sketch):
                 "shader.palette": "ocean", "shader.low": -1.5, "shader.high": 3.0,
                 "render.background": (0.82, 0.85, 0.9),
                 "camera.position": (1.15, 0.8, 1.62), "camera.target": (0.62, 0.33, 0.06), "camera.fov": 40.0}
+    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: preset dam_break_spheres
 
     def setup(self):
         a = float(self.a)

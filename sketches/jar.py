@@ -75,6 +75,7 @@ class JarScene(Sketch):
                 "shader.palette": "ocean", "shader.low": -4.0, "shader.high": 8.0,
                 "render.background": (0.82, 0.85, 0.9),
                 "camera.position": (7.6, 6.4, 9.2), "camera.target": (1.0, 1.7, 1.0), "camera.fov": 45.0}
+    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: preset jar_spheres
 
     def setup(self):
         s = 1.0 / int(self.grid_space)

@@ -37,7 +37,7 @@ class Starlings(Sketch):
 
     defaults = {"render.shader": "constant", "render.background": (0.78, 0.52, 0.42), "render.ambient": 0.7,
                 "render.specular": 0.0, "camera.position": (0.0, 0.4, 7.5), "camera.target": (0.0, 0.0, 0.0),
-                "camera.fov": 45.0}
+                "camera.fov": 45.0, "render.trails": 0.8}
 
     def setup(self):
         rng = np.random.default_rng(self.seed)

@@ -26,6 +26,7 @@ class Tap(Sketch):
                 "shader.gamma": 0.4, "render.background": (0.03, 0.035, 0.05), "render.ambient": 0.45,
                 "camera.position": (0.88, 0.52, 0.98), "camera.target": (0.24, 0.11, 0.24),
                 "camera.fov": 40.0}
+    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: preset tap_spheres
 
     def setup(self):
         s = float(self.spacing)
