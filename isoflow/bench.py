@@ -177,12 +177,38 @@ def part_render(args) -> None:
     from .render import benchmark
     counts = (10_000,) if args.quick else (10_000, 100_000)
     rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None)
-    table = [{"backend": r["backend"], "particles": r["count"],
+    rows += benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None,
+                      backends=("raster",), style="liquid")
+    table = [{"backend": r["backend"], "style": r["style"], "particles": r["count"],
               "fps": f"{r['fps']:.1f}" if "fps" in r else r.get("error", "")[:60],
               "ms/frame": f"{r['ms']:.1f}" if "ms" in r else ""} for r in rows]
-    print(_table(table, ["backend", "particles", "fps", "ms/frame"]) if table else "  (no figures)")
+    print(_table(table, ["backend", "style", "particles", "fps", "ms/frame"]) if table else "  (no figures)")
+    surf = _surface_times((7_000,) if args.quick else (7_000, 60_000))
+    print(_table(surf, ["agents", "vertices", "triangles", "ms/mesh"]))
     print("  (memory over a long render: part 'memory')")
     print()
+
+
+def _surface_times(counts) -> list[dict]:
+    """pysplashsurf meshing time of a block of agents at rest spacing (style 'surface')."""
+    import time
+    from .render import RenderSettings
+    from .render.surface import reconstruct
+    from .stage import Stage
+    out = []
+    st = Stage()
+    for c in counts:
+        side = round(c ** (1.0 / 3.0))
+        sp = 0.02
+        s = st.swarm(f"surf{c}", side ** 3, space=None)
+        s.add_block(origin=(0.0, 0.0, 0.0), size=side * sp, spacing=sp)
+        settings = RenderSettings()
+        reconstruct(s, settings)
+        t0 = time.perf_counter()
+        v, f, _ = reconstruct(s, settings)
+        out.append({"agents": s.n, "vertices": len(v), "triangles": len(f),
+                    "ms/mesh": f"{(time.perf_counter() - t0) * 1e3:.0f}"})
+    return out
 
 
 def part_memory(args) -> None:

@@ -213,14 +213,15 @@ def rss_mb() -> float:
 
 def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
               backends=("raster", "ggui", "ggui-scene"), frames: int = 30, warmup: int = 3,
-              shader: str = "velocity", log: Callable[[str], None] | None = print) -> list[dict]:
+              shader: str = "velocity", log: Callable[[str], None] | None = print,
+              style: str = "spheres") -> list[dict]:
     """Frames per second (render + read back to uint8) and RSS growth per backend and count.
 
     The scene: ``count`` agents at random in a unit-radius cube, radius half their mean
     spacing, colored by the ``shader``, camera 3.5 units away. No simulation runs, so the
     numbers are the renderer's alone. Backends that cannot run (no Vulkan) are reported
-    with ``error``. Returns one dict per (backend, count): ``backend, count, fps, ms,
-    rss_growth_mb, mb_per_frame, frames``.
+    with ``error``. ``style``: ``render.style`` of the draw (spheres, liquid). Returns one dict
+    per (backend, count): ``backend, style, count, fps, ms, rss_growth_mb, mb_per_frame, frames``.
     """
     from ..stage import Stage
     results = []
@@ -235,12 +236,12 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
         s.add_points(pts, vel, size=0.5 * 2.0 / int(c) ** (1.0 / 3.0))
         swarms[c] = s
     for be in backends:
-        settings = RenderSettings(width=width, height=height, backend=be, shader=shader)
+        settings = RenderSettings(width=width, height=height, backend=be, shader=shader, style=style)
         try:
             src = FrameSource(settings)
         except RenderError as e:
             for c in counts:
-                results.append({"backend": be, "count": int(c), "error": str(e)})
+                results.append({"backend": be, "style": style, "count": int(c), "error": str(e)})
                 if log:
                     log(f"{be:10s} {int(c):>7d} particles: skipped ({e})")
             continue
@@ -256,7 +257,7 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
                     src.frame(dl, cam)
                 dt = time.perf_counter() - t0
                 grow = rss_mb() - r0
-                res = {"backend": be, "count": int(c), "frames": frames, "fps": frames / dt,
+                res = {"backend": be, "style": style, "count": int(c), "frames": frames, "fps": frames / dt,
                        "ms": 1000.0 * dt / frames, "rss_growth_mb": grow, "mb_per_frame": grow / frames,
                        "width": width, "height": height}
                 results.append(res)

@@ -20,7 +20,8 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
    Fresnel mixes the reflected sky (a gradient ``render.sky_*``, or the equirectangular
    image ``render.sky_image``) with the refracted background (the pixel behind, shifted
    by ``n.xy`` times ``render.liquid_refraction`` times the thickness) seen through
-   Beer-Lambert absorption ``exp(-sigma t)``, with ``sigma = -ln(liquid_color) / liquid_depth``,
+   Beer-Lambert absorption ``exp(-sigma t)``, with ``sigma = -ln(liquid_color) / (liquid_depth r)``
+   for the agent radius ``r`` (so a look carries over between scenes of different scale),
    plus light scattered back by thick liquid and a Blinn-Phong highlight of the render's light.
    The result goes into the frame's packed depth+colour buffer, so meshes, sprites and
    trails after it see the liquid like any opaque surface.
@@ -110,8 +111,9 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                 nz = ti.sqrt(1.0 - q2)
                                 d = depth - r * nz
                                 if phase == 0:
-                                    if d < depth_of(buf, px, py):
-                                        ti.atomic_min(zbuf[px, py], ti.bit_cast(d, ti.u32))
+                                    b = ti.bit_cast(d, ti.u32)
+                                    if b < zbuf[px, py] and d < depth_of(buf, px, py):
+                                        ti.atomic_min(zbuf[px, py], b)
                                 else:
                                     w = 1.0 - q2
                                     _sprite(buf, acc, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
@@ -128,11 +130,14 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                         # the sphere's volume over the wider splat: 2 a^3 / b^2 for agent radius a, splat b
                         chord = 2.0 * r / (lu[L_SPLAT] * lu[L_SPLAT] * lu[L_SPLAT])
                         for tx in range(tx0, tx1 + 1):
-                            for ty in range(ty0, ty1 + 1):
-                                ex = (tx + 0.5 - hx) * hinv
-                                ey = (ty + 0.5 - hy) * hinv
-                                e2 = ex * ex + ey * ey
-                                if e2 < 1.0:
+                            ex = (tx + 0.5 - hx) * hinv
+                            if ex * ex < 1.0:
+                                hh = ti.sqrt(1.0 - ex * ex) * hr
+                                tya = ti.max(ty0, ti.cast(ti.ceil(hy - hh - 0.5), ti.i32))
+                                tyb = ti.min(ty1, ti.cast(ti.floor(hy + hh - 0.5), ti.i32))
+                                for ty in range(tya, tyb + 1):
+                                    ey = (ty + 0.5 - hy) * hinv
+                                    e2 = ti.min(ex * ex + ey * ey, 1.0)
                                     bx = ti.min(2 * tx, W - 1)
                                     by = ti.min(2 * ty, H - 1)
                                     if depth - r < depth_of(buf, bx, by):
@@ -151,9 +156,13 @@ def liquid_depth(zbuf: U32, za: F2, box: I1):
         za[x, y] = z
 
 
+#: the filter takes at most this many samples on each side of a pixel; wider filters step over pixels
+FILTER_TAPS = 6
+
+
 @cached
 @ti.kernel
-def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.i32):
+def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()):
     """One separable pass of the narrow-range Gaussian along ``axis`` (0 = x, 1 = y)."""
     W = ti.cast(fu[F_W], ti.i32)
     H = ti.cast(fu[F_H], ti.i32)
@@ -167,22 +176,29 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.i32):
                 rpx = rpx / z0
             R = ti.min(ti.cast(rpx, ti.i32), ti.cast(lu[L_MAXF], ti.i32))
             if R >= 1:
+                st = (R + FILTER_TAPS - 1) // FILTER_TAPS     # pixels between samples
+                taps = R // st
                 sigma = ti.max(0.5 * rpx, 0.5)
-                q = ti.exp(-1.0 / (2.0 * sigma * sigma))
+                Q = ti.exp(-1.0 * st * st / (2.0 * sigma * sigma))
                 thr = lu[L_RANGE]
-                g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
+                g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
                 acc, wsum = z0, 1.0
-                for j in range(1, R + 1):
+                c = x
+                n = W
+                if ti.static(axis == 1):
+                    c, n = y, H
+                lo = -ti.min(taps, c // st)
+                hi = ti.min(taps, (n - 1 - c) // st)
+                for j in range(1, taps + 1):
                     g *= step
-                    step *= q * q
+                    step *= Q * Q
                     for sgn in ti.static((-1, 1)):
-                        xs, ys = x, y
-                        if axis == 0:
-                            xs = x + sgn * j
-                        else:
-                            ys = y + sgn * j
-                        if 0 <= xs < W and 0 <= ys < H:
-                            zs = src[xs, ys]
+                        if (sgn < 0 and -j >= lo) or (sgn > 0 and j <= hi):
+                            zs = 0.0
+                            if ti.static(axis == 0):
+                                zs = src[x + sgn * j * st, y]
+                            else:
+                                zs = src[x, y + sgn * j * st]
                             if zs > 0.0 and zs <= z0 + thr:
                                 acc += g * ti.max(zs, z0 - thr)
                                 wsum += g
@@ -425,7 +441,7 @@ class LiquidPass:
         h[L_RANGE] = settings.liquid_range * radius
         h[L_MAXF] = settings.liquid_max_filter
         tint = np.clip(np.asarray(settings.liquid_color, np.float64), 1e-4, 1.0)
-        h[L_SIGMA:L_SIGMA + 3] = -np.log(tint) / float(settings.liquid_depth)
+        h[L_SIGMA:L_SIGMA + 3] = -np.log(tint) / (float(settings.liquid_depth) * radius)
         h[L_SCATTER:L_SCATTER + 3] = np.asarray(settings.liquid_color) * settings.liquid_scatter
         h[L_REFR] = settings.liquid_refraction
         h[L_F0] = settings.liquid_fresnel

@@ -69,7 +69,8 @@ class RenderSettings(Parametrized):
                        "frame (0 = no trails)")
     liquid_color = Param((0.3, 0.62, 0.85), min=0.0, max=1.0,
                          doc="liquid: color light keeps after crossing liquid_depth of liquid (Beer-Lambert)")
-    liquid_depth = Param(0.25, min=1e-6, max=1e6, doc="liquid: thickness (world units) that tints light to liquid_color")
+    liquid_depth = Param(6.0, min=1e-3, max=1e6,
+                         doc="liquid: thickness, in agent radii, that tints light to liquid_color (Beer-Lambert)")
     liquid_scatter = Param(0.3, min=0.0, max=1.0,
                            doc="liquid: light scattered back by thick liquid, as a fraction of liquid_color")
     liquid_refraction = Param(0.6, min=0.0, max=10.0,
@@ -82,7 +83,7 @@ class RenderSettings(Parametrized):
     liquid_range = Param(1.0, min=0.01, max=20.0,
                          doc="liquid: narrow-range filter: depths differing by more than this x radius are "
                              "another layer (not blurred across)")
-    liquid_iterations = Param(2, min=0, max=8, doc="liquid: passes of the depth filter")
+    liquid_iterations = Param(1, min=0, max=8, doc="liquid: passes (x then y) of the depth filter")
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
                         doc="liquid: agents faster than this (units/s) whose density is low are spray")
