@@ -214,3 +214,25 @@ def test_liquid_same_pixels_through_ggui_canvas():
         finally:
             src.close()
     assert out["raster"].sum() > 0 and np.array_equal(out["raster"], out["ggui"])
+
+
+def test_ambient_occlusion_darkens_the_floor_at_a_sphere_only():
+    st = Stage()
+    s = st.swarm("ball", 1, space=None)
+    s.add_points(np.array([[0.0, 0.3, 0.0]]), color=np.array([[0.9, 0.3, 0.2]]), size=0.3)
+    v = np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], np.float32)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    cam = Camera(position=(0.0, 1.2, 2.5), target=(0.0, 0.2, 0.0))
+    r = Renderer(W, H)
+    imgs = []
+    for ao in (0.0, 1.0):
+        dl = DrawList()
+        dl.mesh(v, f, color=(0.8, 0.8, 0.8))
+        dl.particles(s)
+        r.render(dl, cam, RenderSettings(width=W, height=H, shader="constant", ao=ao, ao_radius=0.3))
+        imgs.append(r.to_numpy().astype(int))
+    d = imgs[1] - imgs[0]
+    assert (d <= 0).all()                                # occlusion only darkens
+    floor = (imgs[0] == imgs[0][H - 5, W // 2]).all(axis=2)
+    assert (d[H - 12:, :][floor[H - 12:, :]] == 0).all()   # open floor in front: untouched
+    assert d.min() < -15                                  # the floor by the sphere: darker

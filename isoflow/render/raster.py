@@ -66,13 +66,14 @@ ACCB = ti.types.ndarray(dtype=ti.f32, ndim=3)
 V3 = ti.types.ndarray(dtype=vec3, ndim=1)
 F3 = ti.types.ndarray(dtype=ti.math.ivec3, ndim=1)
 U8 = ti.types.ndarray(dtype=ti.u8, ndim=3)
+F2D = ti.types.ndarray(dtype=ti.f32, ndim=2)
 
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 # frame uniform slots
 F_VIEW, F_ORTHO, F_K, F_CX, F_CY, F_NEAR, F_FAR, F_W, F_H = 0, 12, 13, 14, 15, 16, 17, 18, 19
 F_LIGHT, F_AMBIENT, F_SPEC, F_SHINE, F_HALF, F_BG = 20, 23, 24, 25, 26, 29
-F_BLOOM, F_BLOOM_R, F_TRAILS = 32, 33, 34
+F_BLOOM, F_BLOOM_R, F_TRAILS, F_AO = 32, 33, 34, 35
 FRAME_SLOTS = 40
 # mesh / line uniform slots
 M_COLOR, M_ALPHA, M_WIDTH = 0, 3, 4
@@ -533,15 +534,17 @@ def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, first: ti.i32):
 
 @cached
 @ti.kernel
-def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail: ACCB, fu: FU,
+def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail: ACCB, occ: F2D, fu: FU,
              serial: ti.template()):
-    """Background, transparent blend, additive light and bloom, trails; write both images, clear."""
+    """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write both
+    images, clear."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
     W = ti.cast(fu[F_W], ti.i32)
     bloom = fu[F_BLOOM]
     decay = fu[F_TRAILS]
+    ao = fu[F_AO]
     ti.loop_config(serialize=serial)
     for x, y in ti.ndrange(W, H):
         v = buf[x, y]
@@ -557,8 +560,10 @@ def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail
         if bloom > 0.0:
             add += bloom * vec3(glow[x, y, 0], glow[x, y, 1], glow[x, y, 2])
         lit = add.max() > 0.5 / 255.0
-        if wa > 0.0 or raw or lit or decay > 0.0:
+        if wa > 0.0 or raw or lit or decay > 0.0 or (ao > 0.0 and fg):
             c = ti.cast(q, ti.f32) / 255.0
+            if ao > 0.0 and fg:
+                c *= 1.0 - ao * occ[x, y]
             if wa > 0.0:
                 cover = 1.0 - ti.exp(acc[x, y, 4])
                 avg = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2]) / wa
@@ -642,6 +647,8 @@ class Renderer:
         self._glow = None       # bloom: two (W, H, 3) buffers, made on first use
         self._trail = None      # trails: (W, H, 4) last color and its weight, made on first use
         self._liquid = None     # the liquid passes' buffers (liquid.LiquidPass), made on first use
+        self._none2 = ti.ndarray(ti.f32, (1, 1))
+        self._occ = None        # ambient occlusion per pixel, made on first use
         self._fu = Uniforms(FRAME_SLOTS)
         self._slots: dict[tuple, _Slot] = {}
         self._shaders: dict[str, Shader] = {}
@@ -676,7 +683,7 @@ class Renderer:
         fu.set(F_AMBIENT, [settings.ambient, settings.specular, settings.shininess])
         fu.set(F_HALF, half)
         fu.set(F_BG, settings.background if background is None else background)
-        fu.set(F_BLOOM, [0.0, settings.bloom_radius, settings.trails])
+        fu.set(F_BLOOM, [0.0, settings.bloom_radius, settings.trails, 0.0])
         fu.sync()
         return fu.host
 
@@ -690,7 +697,8 @@ class Renderer:
         """Draw ``drawlist`` as seen by ``camera``; the result is in :attr:`image` / :meth:`to_numpy`.
 
         Order: opaque things (spheres, surface meshes, solid meshes, lines) in the list's
-        order, then liquids (they refract what is behind them), then what blends (transparent
+        order, then liquids (they refract what is behind them), ambient occlusion
+        (``render.ao``) over all of these, then what blends (transparent
         meshes, alpha and additive sprites, order independent), then bloom and the resolve.
         """
         self.frame_uniforms(camera, settings, drawlist.background)
@@ -724,6 +732,14 @@ class Renderer:
                 raise RenderError(f"cannot draw {type(item).__name__}; a DrawList holds Particles, Mesh, Lines")
         for k, item in liquids:
             self._liquid_draw(k, item, settings, fu)
+        occ = self._none2
+        if settings.ao > 0.0:
+            from .ao import ao_kernel
+            if self._occ is None:
+                self._occ = ti.ndarray(ti.f32, (self.width, self.height))
+            ao_kernel(self._buf, self._occ, fu, float(settings.ao_radius), self._serial_px)
+            occ = self._occ
+            self._fu.set(F_AO, settings.ao)
         for k, item in later:
             if isinstance(item, Mesh):
                 self._mesh(k, item, fu, 1)
@@ -739,13 +755,13 @@ class Renderer:
             _bloom_pass(self._glow[0], self._glow[1], fu, 0)
             glow = self._glow[1]
             self._fu.set(F_BLOOM, settings.bloom)
-            fu = self._fu.sync()
+        fu = self._fu.sync()
         if settings.trails > 0.0:
             if self._trail is None:
                 self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
                 self._trail.fill(0.0)
             trail = self._trail
-        _resolve(self.image, self._u8, self._buf, self._acc, glow, trail, fu, self._serial_px)
+        _resolve(self.image, self._u8, self._buf, self._acc, glow, trail, occ, fu, self._serial_px)
         self.frames += 1
 
     def trail_weight(self) -> np.ndarray | None:

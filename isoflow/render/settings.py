@@ -67,6 +67,9 @@ class RenderSettings(Parametrized):
     trails = Param(0.0, min=0.0, max=0.999,
                    doc="trail decay per frame: what was drawn fades to the background by this factor each "
                        "frame (0 = no trails)")
+    ao = Param(0.0, min=0.0, max=1.0,
+               doc="ambient occlusion strength: surfaces next to others (a floor under spheres) darken (0 = off)")
+    ao_radius = Param(0.15, min=1e-6, max=1e6, doc="ambient occlusion reach in world units")
     liquid_color = Param((0.3, 0.62, 0.85), min=0.0, max=1.0,
                          doc="liquid: color light keeps after crossing liquid_depth of liquid (Beer-Lambert)")
     liquid_depth = Param(6.0, min=1e-3, max=1e6,
