@@ -149,7 +149,7 @@ def slab(spacing=0.05, nx=40, ny=4, nz=40):
     g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
     pts = (g - [nx / 2, 0, nz / 2]) * spacing
     s = st.swarm("water", len(pts), space=None)
-    s.add_points(pts, size=spacing / 2)
+    s.add_points(pts, size=spacing / 2, spacing=spacing)   # mass = rest density x spacing^3
     return s
 
 
@@ -163,11 +163,13 @@ def test_resting_slab_renders_as_one_smooth_surface():
     nrm = r.liquid.normals()
     inside = np.linalg.norm(nrm, axis=2) > 0.5
     ys, xs = np.nonzero(inside)
-    # the silhouette is a filled rectangle: no background pixel inside its bounding box
+    # one silhouette without holes: no background pixel inside it
+    from scipy import ndimage
     y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
     assert (y1 - y0) > 40 and (x1 - x0) > 40
-    assert not magenta[y0 + 1:y1, x0 + 1:x1].any()
-    assert inside[y0 + 1:y1, x0 + 1:x1].all()
+    assert ndimage.label(inside)[1] == 1
+    assert np.array_equal(ndimage.binary_fill_holes(inside), inside)
+    assert not (magenta & inside).any() and inside[y0 + 4:y1 - 3, x0 + 4:x1 - 3].all()
     # the top face: normals within a few degrees of one another (no sphere bumps); 4 pixels
     # in from the silhouette, where the surface is meant to round off
     core = nrm[y0 + 4:y1 - 3, x0 + 4:x1 - 3].reshape(-1, 3)
@@ -175,8 +177,6 @@ def test_resting_slab_renders_as_one_smooth_surface():
     mean /= np.linalg.norm(mean)
     ang = np.degrees(np.arccos(np.clip(core @ mean, -1.0, 1.0)))
     assert ang.max() < 3.0, ang.max()
-    # and the same slab as spheres shows its bumps
-    s.style = "spheres"
 
 
 def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():

@@ -3,7 +3,8 @@
 Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels:
 
 1. **Splat** (one thread per agent): every non-spray agent writes the depth of its sphere
-   (radius ``render.liquid_radius`` times its own, so that neighbours overlap) into a
+   (radius ``render.liquid_radius`` times the larger of its drawn radius and half the edge of
+   its own volume, mass / density, so that neighbours overlap) into a
    ``u32`` depth buffer with ``atomic_min`` (a positive f32's bits order like the number),
    only where it is in front of what is already drawn; and adds its chord length
    ``2 r sqrt(1 - q^2)`` to a half-resolution **thickness** buffer. The screen box of the
@@ -38,7 +39,7 @@ import numpy as np
 import taichi as ti
 
 from ..errors import RenderError
-from ..swarm import DENSITY, ND1, ND3, POS, SIZE, VEL
+from ..swarm import DENSITY, MASS, ND1, ND3, POS, SIZE, VEL
 from .raster import (ACCB, BUF, F_BG, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC, F_VIEW, F_W,
                      FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
 from ..launch import cached
@@ -52,8 +53,8 @@ EMPTY32 = 0xFFFFFFFF
 
 # per-draw slots
 (L_RADIUS, L_DEFAULT_SIZE, L_SPLAT, L_SPRAY_SPEED, L_SPRAY_DENS, L_FILTER, L_RANGE, L_MAXF, L_SIGMA,
- L_SCATTER, L_REFR, L_F0, L_ZENITH, L_HORIZON, L_GROUND, L_SKYIMG, L_ITER) = \
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 14, 15, 16, 19, 22, 25, 26
+ L_SCATTER, L_REFR, L_F0, L_ZENITH, L_HORIZON, L_GROUND, L_SKYIMG, L_ITER, L_REST) = \
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 14, 15, 16, 19, 22, 25, 26, 27
 L_SLOTS = 32
 
 
@@ -78,6 +79,16 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
         dens = f1[DENSITY, i]
         spray = lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS] and \
             f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
+        # the liquid's length: the larger of the drawn radius and half the edge of the agent's
+        # own volume (mass / rest density), so thinly drawn fluids still close up
+        vol = 4.18879 * r * r * r
+        m = f1[MASS, i]
+        rho = dens
+        if rho <= 0.0:
+            rho = lu[L_REST]
+        if rho > 0.0 and m > 0.0:
+            vol = m / rho
+            r = ti.max(r, 0.5 * ti.pow(vol, 1.0 / 3.0))
         if phase == 0:
             r *= lu[L_SPLAT]
         if (phase == 0) != spray and depth - r > near and depth - r < far and r > 0.0:
@@ -127,8 +138,8 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                         tx1 = ti.min(TW - 1, ti.cast(ti.floor(hx + hr), ti.i32))
                         ty0 = ti.max(0, ti.cast(ti.floor(hy - hr), ti.i32))
                         ty1 = ti.min(TH - 1, ti.cast(ti.floor(hy + hr), ti.i32))
-                        # the sphere's volume over the wider splat: 2 a^3 / b^2 for agent radius a, splat b
-                        chord = 2.0 * r / (lu[L_SPLAT] * lu[L_SPLAT] * lu[L_SPLAT])
+                        # the agent's volume spread over its splat of radius b as c sqrt(1 - q^2): c = 3V / (2 pi b^2)
+                        chord = 3.0 * vol / (6.2831853 * r * r)
                         for tx in range(tx0, tx1 + 1):
                             ex = (tx + 0.5 - hx) * hinv
                             if ex * ex < 1.0:
@@ -326,7 +337,9 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu:
             sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
             T = ti.exp(-sig * t)
             scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
-            body = behind * T + scat * (1.0 - T)
+            # what comes through, plus light scattered back by the liquid in its own color, in
+            # proportion to how much of the light behind it is lost
+            body = behind * T + scat * (1.0 - (T.x + T.y + T.z) / 3.0)
             h = vec3(fu[F_HALF], fu[F_HALF + 1], fu[F_HALF + 2])
             xh = ti.max(n.dot(h), 0.0)
             shine = 4.0 * fu[F_SHINE]
@@ -398,6 +411,15 @@ def load_sky(path: str) -> np.ndarray:
     return np.ascontiguousarray(np.clip(out, 0.0, 1.0), np.float32)
 
 
+def fluid_rest_density(swarm) -> float:
+    """The rest density of the swarm's fluid behavior (a sketch may use its own units), else the swarm's."""
+    for b in swarm.behaviors:
+        rho = getattr(b, "rest_density", None)
+        if isinstance(rho, (int, float)) and rho > 0:
+            return float(rho)
+    return float(swarm.rest_density)
+
+
 class LiquidPass:
     """The buffers of the liquid passes for one image size (made on the first liquid draw)."""
 
@@ -450,6 +472,7 @@ class LiquidPass:
         h[L_GROUND:L_GROUND + 3] = settings.sky_ground
         h[L_SKYIMG] = 1.0 if self.set_sky(settings.sky_image) else 0.0
         h[L_ITER] = settings.liquid_iterations
+        h[L_REST] = rest_density
 
     def draw(self, sw, fu, lu, buf, acc, iterations: int, serial, serial_px) -> None:
         """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``."""

@@ -789,13 +789,20 @@ class Renderer:
         except ti.TaichiCompilationError as e:
             raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
 
-    def _agent_radius(self, sw, settings: RenderSettings, item: Particles) -> float:
-        """The drawn radius of the swarm's first agent (the liquid filter's length scale)."""
-        size = float(sw.f1[SIZE, 0]) if sw.n else 0.0
-        return (size if size > 0.0 else float(settings.point_size)) * settings.point_scale * item.radius_scale
+    def _agent_radius(self, sw, settings: RenderSettings, item: Particles, rest: float) -> float:
+        """The liquid's length scale from the swarm's first agent: the larger of its drawn radius
+        and half the edge of its volume (mass / density), as the liquid splat takes it."""
+        if not sw.n:
+            return float(settings.point_size)
+        size, mass, rho = float(sw.f1[SIZE, 0]), float(sw.f1[MASS, 0]), float(sw.f1[DENSITY, 0])
+        r = (size if size > 0.0 else float(settings.point_size)) * settings.point_scale * item.radius_scale
+        rho = rho if rho > 0.0 else rest
+        if rho > 0.0 and mass > 0.0:
+            r = max(r, 0.5 * (mass / rho) ** (1.0 / 3.0))
+        return r
 
     def _liquid_draw(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
-        from .liquid import LiquidPass, L_SLOTS
+        from .liquid import LiquidPass, L_SLOTS, fluid_rest_density
         sw = item.swarm
         if sw.n == 0:
             return
@@ -804,7 +811,8 @@ class Renderer:
         slot = self._slot(("q", k))
         if slot.uni.host.shape[0] < L_SLOTS:
             slot.uni = Uniforms(L_SLOTS)
-        self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item), sw.rest_density)
+        rest = fluid_rest_density(sw)
+        self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item, rest), rest)
         self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._acc, settings.liquid_iterations,
                           backend.serial(sw.n, heavy=True), self._serial_px)
 

@@ -74,7 +74,7 @@ class RenderSettings(Parametrized):
                          doc="liquid: color light keeps after crossing liquid_depth of liquid (Beer-Lambert)")
     liquid_depth = Param(6.0, min=1e-3, max=1e6,
                          doc="liquid: thickness, in agent radii, that tints light to liquid_color (Beer-Lambert)")
-    liquid_scatter = Param(0.3, min=0.0, max=1.0,
+    liquid_scatter = Param(0.6, min=0.0, max=1.0,
                            doc="liquid: light scattered back by thick liquid, as a fraction of liquid_color")
     liquid_refraction = Param(0.6, min=0.0, max=10.0,
                               doc="liquid: how far the background seen through it shifts (x thickness)")
@@ -90,7 +90,7 @@ class RenderSettings(Parametrized):
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
                         doc="liquid: agents faster than this (units/s) whose density is low are spray")
-    spray_density = Param(0.45, min=0.0, max=10.0,
+    spray_density = Param(0.2, min=0.0, max=10.0,
                           doc="liquid: agents below this fraction of the rest density (and fast) are spray, "
                               "drawn as soft white sprites (0 = no spray)")
     sky_zenith = Param((0.32, 0.5, 0.78), min=0.0, max=1.0, doc="liquid: reflected sky color overhead")
