@@ -153,26 +153,31 @@ def slab(spacing=0.05, nx=40, ny=4, nz=40):
     return s
 
 
-def test_resting_slab_renders_as_one_smooth_surface():
-    r = Renderer(W, H)
-    s = settings(style="liquid", background=(1.0, 0.0, 1.0))
+@pytest.mark.parametrize("resolution", [1, 2])
+def test_resting_slab_renders_as_one_smooth_surface(resolution):
+    """At half resolution in an image twice the size: the same liquid pixels per agent."""
+    from scipy import ndimage
+    r = Renderer(W * resolution, H * resolution)
+    s = RenderSettings(width=W * resolution, height=H * resolution, shader="constant", background=(1.0, 0.0, 1.0),
+                       style="liquid", liquid_resolution=resolution)
     water = slab()
     top = Camera(position=(0.0, 3.0, 0.01), target=(0.0, 0.0, 0.0))
     img = draw(r, [(water, {})], s, top)
-    magenta = (img[..., 0] == 255) & (img[..., 1] == 0) & (img[..., 2] == 255)
+    # one silhouette without holes: no background pixel inside it
+    drawn = ~((img[..., 0] == 255) & (img[..., 1] == 0) & (img[..., 2] == 255))
+    ys, xs = np.nonzero(drawn)
+    assert (ys.max() - ys.min()) > 40 and (xs.max() - xs.min()) > 40
+    assert ndimage.label(drawn)[1] == 1
+    assert np.array_equal(ndimage.binary_fill_holes(drawn), drawn)
+    # the top face (at the liquid's resolution): normals within a few degrees of one another (no
+    # sphere bumps), two agents in from the silhouette, where the surface is meant to round off
     nrm = r.liquid.normals()
     inside = np.linalg.norm(nrm, axis=2) > 0.5
-    ys, xs = np.nonzero(inside)
-    # one silhouette without holes: no background pixel inside it
-    from scipy import ndimage
-    y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
-    assert (y1 - y0) > 40 and (x1 - x0) > 40
-    assert ndimage.label(inside)[1] == 1
     assert np.array_equal(ndimage.binary_fill_holes(inside), inside)
-    assert not (magenta & inside).any() and inside[y0 + 4:y1 - 3, x0 + 4:x1 - 3].all()
-    # the top face: normals within a few degrees of one another (no sphere bumps); 4 pixels
-    # in from the silhouette, where the surface is meant to round off
-    core = nrm[y0 + 4:y1 - 3, x0 + 4:x1 - 3].reshape(-1, 3)
+    m = 5   # liquid pixels: the same world distance in both cases
+    ly, lx = np.nonzero(inside)
+    core = nrm[ly.min() + m:ly.max() + 1 - m, lx.min() + m:lx.max() + 1 - m].reshape(-1, 3)
+    assert len(core) > 300 // resolution ** 2
     mean = core.mean(axis=0)
     mean /= np.linalg.norm(mean)
     ang = np.degrees(np.arccos(np.clip(core @ mean, -1.0, 1.0)))
@@ -195,7 +200,8 @@ def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():
     im = draw(r, [(sp, {"style": "liquid"})], settings(), CAM)
     c = im[H // 2, W // 2]
     assert c[0] == c[1] == c[2] and c[0] > 150
-    assert r.liquid.depth()[H // 2, W // 2] == 0.0           # not in the liquid surface
+    dep = r.liquid.depth()
+    assert dep.shape == (H // 2, W // 2) and not dep.any()  # not in the liquid surface
 
 
 def test_liquid_same_pixels_through_ggui_canvas():

@@ -233,7 +233,8 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
         s = stage.swarm(f"bench{c}", int(c), space=None)
         pts = rng.uniform(-1.0, 1.0, (int(c), 3)).astype(np.float32)
         vel = rng.normal(0.0, 1.0, (int(c), 3)).astype(np.float32)
-        s.add_points(pts, vel, size=0.5 * 2.0 / int(c) ** (1.0 / 3.0))
+        sp = 2.0 / int(c) ** (1.0 / 3.0)
+        s.add_points(pts, vel, size=0.5 * sp, spacing=sp)
         swarms[c] = s
     for be in backends:
         settings = RenderSettings(width=width, height=height, backend=be, shader=shader, style=style)

@@ -40,8 +40,9 @@ import taichi as ti
 
 from ..errors import RenderError
 from ..swarm import DENSITY, MASS, ND1, ND3, POS, SIZE, VEL
-from .raster import (ACCB, BUF, F_BG, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC, F_VIEW, F_W,
-                     FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
+from ..uniforms import Uniforms
+from .raster import (ACCB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
+                     F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -61,10 +62,14 @@ L_SLOTS = 32
 @cached
 @ti.kernel
 def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: F2, acc: ACCB,
-                 box: I1, phase: ti.i32, serial: ti.template()):
-    """phase 0: depth and thickness of the liquid agents; phase 1: the spray as soft sprites."""
+                 box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
+    """phase 0: depth and thickness of the liquid agents (``fu`` the frame uniforms scaled to the
+    liquid's resolution, ``sc`` full-resolution pixels per liquid pixel); phase 1: the spray as soft
+    sprites (``fu`` at full resolution, ``sc`` = 1)."""
     W = ti.cast(fu[F_W], ti.i32)
     H = ti.cast(fu[F_H], ti.i32)
+    FW, FH = buf.shape[0], buf.shape[1]
+    half = sc // 2
     TW, TH = thick.shape[0], thick.shape[1]
     near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
     ti.loop_config(serialize=serial)
@@ -80,14 +85,11 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
         spray = lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS] and \
             f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
         # the liquid's length: the larger of the drawn radius and half the edge of the agent's
-        # own volume (mass / rest density), so thinly drawn fluids still close up
+        # own volume (mass / density, where a fluid computed a density), so thinly drawn fluids close up
         vol = 4.18879 * r * r * r
         m = f1[MASS, i]
-        rho = dens
-        if rho <= 0.0:
-            rho = lu[L_REST]
-        if rho > 0.0 and m > 0.0:
-            vol = m / rho
+        if dens > 0.0 and m > 0.0:   # a fluid computed its density: the agent stands for m / rho
+            vol = m / dens
             r = ti.max(r, 0.5 * ti.pow(vol, 1.0 / 3.0))
         if phase == 0:
             r *= lu[L_SPLAT]
@@ -105,11 +107,15 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                 y1 = ti.min(H - 1, ti.cast(ti.floor(sy + rq), ti.i32))
                 if x0 <= x1 and y0 <= y1:
                     inv = 1.0 / rq
-                    if phase == 0:
-                        ti.atomic_min(box[0], x0)
-                        ti.atomic_min(box[1], y0)
-                        ti.atomic_max(box[2], x1)
-                        ti.atomic_max(box[3], y1)
+                    if phase == 0:   # read first: the box settles after a few agents, atomics stop
+                        if x0 < box[0]:
+                            ti.atomic_min(box[0], x0)
+                        if y0 < box[1]:
+                            ti.atomic_min(box[1], y0)
+                        if x1 > box[2]:
+                            ti.atomic_max(box[2], x1)
+                        if y1 > box[3]:
+                            ti.atomic_max(box[3], y1)
                     for px in range(x0, x1 + 1):
                         dx = (px + 0.5 - sx) * inv
                         if dx * dx < 1.0:
@@ -123,7 +129,9 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                 d = depth - r * nz
                                 if phase == 0:
                                     b = ti.bit_cast(d, ti.u32)
-                                    if b < zbuf[px, py] and d < depth_of(buf, px, py):
+                                    if b < zbuf[px, py] and \
+                                            d < depth_of(buf, ti.min(px * sc + half, FW - 1),
+                                                         ti.min(py * sc + half, FH - 1)):
                                         ti.atomic_min(zbuf[px, py], b)
                                 else:
                                     w = 1.0 - q2
@@ -149,8 +157,8 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                 for ty in range(tya, tyb + 1):
                                     ey = (ty + 0.5 - hy) * hinv
                                     e2 = ti.min(ex * ex + ey * ey, 1.0)
-                                    bx = ti.min(2 * tx, W - 1)
-                                    by = ti.min(2 * ty, H - 1)
+                                    bx = ti.min(2 * tx * sc + half, FW - 1)
+                                    by = ti.min(2 * ty * sc + half, FH - 1)
                                     if depth - r < depth_of(buf, bx, by):
                                         ti.atomic_add(thick[tx, ty], chord * ti.sqrt(1.0 - e2))
 
@@ -242,9 +250,7 @@ def _view_pos(fu: ti.template(), x, y, z):
     s = 1.0 / k
     if fu[F_ORTHO] < 0.5:
         s = z / k
-    W = fu[F_W]
-    H = fu[F_H]
-    return vec3((x + 0.5 - 0.5 * W) * s, (y + 0.5 - 0.5 * H) * s, -z)
+    return vec3((x + 0.5 - fu[F_CX]) * s, (y + 0.5 - fu[F_CY]) * s, -z)
 
 
 @ti.func
@@ -282,10 +288,12 @@ def _color_at(buf: ti.template(), fu: ti.template(), x, y):
 
 @cached
 @ti.kernel
-def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu: FU, lu: FU, box: I1):
+def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu: FU, lu: FU, box: I1,
+                 sc: ti.i32):
     """Normals from the smoothed depth; Fresnel, refraction, absorption; into ``lcol``."""
     W = ti.cast(fu[F_W], ti.i32)
     H = ti.cast(fu[F_H], ti.i32)
+    FW, FH = buf.shape[0], buf.shape[1]
     TW, TH = thick.shape[0], thick.shape[1]
     k = fu[F_K]
     persp = fu[F_ORTHO] < 0.5
@@ -331,8 +339,8 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu:
             if persp:
                 scale = k / z
             off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -64.0, 64.0)
-            bx = ti.math.clamp(ti.cast(ti.round(x + off.x), ti.i32), 0, W - 1)
-            by = ti.math.clamp(ti.cast(ti.round(y + off.y), ti.i32), 0, H - 1)
+            bx = ti.math.clamp(ti.cast(ti.round((x + 0.5 + off.x) * sc - 0.5), ti.i32), 0, FW - 1)
+            by = ti.math.clamp(ti.cast(ti.round((y + 0.5 + off.y) * sc - 0.5), ti.i32), 0, FH - 1)
             behind = _color_at(buf, fu, bx, by)
             sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
             T = ti.exp(-sig * t)
@@ -350,13 +358,43 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu:
 
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1):
-    """The shaded liquid into the frame buffer (nearest wins); clear the liquid buffers."""
+def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.i32):
+    """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
+    resolution where that is lower (a full-resolution pixel is liquid where at least half its
+    bilinear weight falls on liquid pixels); clear the liquid buffers."""
+    FW, FH = buf.shape[0], buf.shape[1]
+    LW, LH = lcol.shape[0], lcol.shape[1]
+    for X, Y in ti.ndrange((box[0] * sc, ti.min((box[2] + 1) * sc, FW)),
+                           (box[1] * sc, ti.min((box[3] + 1) * sc, FH))):
+        if sc == 1:
+            v = lcol[X, Y]
+            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                ti.atomic_min(buf[X, Y], v)
+        else:
+            fx = (X + 0.5) / sc - 0.5
+            fy = (Y + 0.5) / sc - 0.5
+            x0 = ti.cast(ti.floor(fx), ti.i32)
+            y0 = ti.cast(ti.floor(fy), ti.i32)
+            ax, ay = fx - x0, fy - y0
+            wsum, zsum = 0.0, 0.0
+            csum = vec3(0.0)
+            for dx, dy in ti.static(ti.ndrange(2, 2)):
+                xx, yy = x0 + dx, y0 + dy
+                if 0 <= xx < LW and 0 <= yy < LH:
+                    v = lcol[xx, yy]
+                    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                        w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
+                        rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+                        csum += w * vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
+                                         ti.cast((rgb >> 16) & 255, ti.f32))
+                        zsum += w * ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                        wsum += w
+            if wsum >= 0.5:
+                v = pack(zsum / wsum, csum / (255.0 * wsum))
+                if v < buf[X, Y]:
+                    ti.atomic_min(buf[X, Y], v)
     for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-        v = lcol[x, y]
-        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-            ti.atomic_min(buf[x, y], v)
-            lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+        lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
         zbuf[x, y] = ti.u32(0xFFFFFFFF)
     TW, TH = thick.shape[0], thick.shape[1]
     for tx, ty in ti.ndrange((ti.max(box[0] // 2 - 8, 0), ti.min(box[2] // 2 + 9, TW)),
@@ -423,9 +461,12 @@ def fluid_rest_density(swarm) -> float:
 class LiquidPass:
     """The buffers of the liquid passes for one image size (made on the first liquid draw)."""
 
-    def __init__(self, width: int, height: int):
-        W, H = width, height
+    def __init__(self, width: int, height: int, scale: int = 1):
+        self.scale = sc = int(scale)
+        W, H = -(-width // sc), -(-height // sc)
         self.W, self.H = W, H
+        self.full = (width, height)
+        self.fu = Uniforms(FRAME_SLOTS)     # the frame uniforms at the liquid's resolution
         self.zbuf = ti.ndarray(ti.u32, (W, H))
         self.za = ti.ndarray(ti.f32, (W, H))
         self.zb = ti.ndarray(ti.f32, (W, H))
@@ -474,25 +515,39 @@ class LiquidPass:
         h[L_ITER] = settings.liquid_iterations
         h[L_REST] = rest_density
 
-    def draw(self, sw, fu, lu, buf, acc, iterations: int, serial, serial_px) -> None:
+    def frame(self, frame_host) -> None:
+        """This frame's uniforms (the raster's host array) scaled to the liquid's resolution."""
+        h = self.fu.host
+        h[:] = frame_host
+        sc = float(self.scale)
+        h[F_K] = frame_host[F_K] / sc
+        h[F_CX] = frame_host[F_CX] / sc
+        h[F_CY] = frame_host[F_CY] / sc
+        h[F_W], h[F_H] = self.W, self.H
+
+    def draw(self, sw, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> None:
         """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``."""
+        fu = self.fu.sync()
+        sc = self.scale
         liquid_reset(self.za, self.zb, self.nrm, self.box)
         self.box.from_numpy(self._box0)
-        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, serial)
+        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
         liquid_depth(self.zbuf, self.za, self.box)
         thickness_blur(self.thick, self.thick2, self.box, 0, 3)
         thickness_blur(self.thick2, self.thick, self.box, 1, 3)
         for _ in range(int(iterations)):
             liquid_filter(self.za, self.zb, fu, lu, self.box, 0)
             liquid_filter(self.zb, self.za, fu, lu, self.box, 1)
-        liquid_shade(self.za, self.thick, buf, self.lcol, self.nrm, self.sky, fu, lu, self.box)
-        liquid_commit(self.lcol, buf, self.zbuf, self.thick, self.box)
-        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, serial)
+        liquid_shade(self.za, self.thick, buf, self.lcol, self.nrm, self.sky, fu, lu, self.box, sc)
+        liquid_commit(self.lcol, buf, self.zbuf, self.thick, self.box, sc)
+        liquid_splat(sw.f3, sw.f1, sw.n, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
 
     def normals(self) -> np.ndarray:
-        """The view-space normals of the last liquid draw, (H, W, 3) rows top-first (0 where none)."""
+        """The view-space normals of the last liquid draw at the liquid's resolution, (H, W, 3) rows
+        top-first (0 where none)."""
         return np.flipud(np.transpose(self.nrm.to_numpy(), (1, 0, 2)))
 
     def depth(self) -> np.ndarray:
-        """The smoothed depths of the last liquid draw, (H, W) rows top-first (0 where no liquid)."""
+        """The smoothed depths of the last liquid draw at the liquid's resolution, (H, W) rows top-first
+        (0 where no liquid)."""
         return np.flipud(self.za.to_numpy().T)

@@ -796,7 +796,6 @@ class Renderer:
             return float(settings.point_size)
         size, mass, rho = float(sw.f1[SIZE, 0]), float(sw.f1[MASS, 0]), float(sw.f1[DENSITY, 0])
         r = (size if size > 0.0 else float(settings.point_size)) * settings.point_scale * item.radius_scale
-        rho = rho if rho > 0.0 else rest
         if rho > 0.0 and mass > 0.0:
             r = max(r, 0.5 * (mass / rho) ** (1.0 / 3.0))
         return r
@@ -806,8 +805,9 @@ class Renderer:
         sw = item.swarm
         if sw.n == 0:
             return
-        if self._liquid is None:
-            self._liquid = LiquidPass(self.width, self.height)
+        if self._liquid is None or self._liquid.scale != settings.liquid_resolution:
+            self._liquid = LiquidPass(self.width, self.height, settings.liquid_resolution)
+        self._liquid.frame(self._fu.host)
         slot = self._slot(("q", k))
         if slot.uni.host.shape[0] < L_SLOTS:
             slot.uni = Uniforms(L_SLOTS)

@@ -86,6 +86,9 @@ class RenderSettings(Parametrized):
     liquid_range = Param(1.0, min=0.01, max=20.0,
                          doc="liquid: narrow-range filter: depths differing by more than this x radius are "
                              "another layer (not blurred across)")
+    liquid_resolution = Param(2, min=1, max=4,
+                              doc="liquid: image pixels per liquid pixel (1 = full resolution; 2 = half, about "
+                                  "3x faster, upsampled bilinearly)")
     liquid_iterations = Param(1, min=0, max=8, doc="liquid: passes (x then y) of the depth filter")
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
