@@ -33,7 +33,7 @@ class TwoDrops(Sketch):
     defaults = {"render.seconds": 12.0, "render.shader": "velocity", "shader.max_speed": 0.5, "sim.speed": 1.5,
                 "camera.position": (6.6, 2.6, 2.75), "camera.target": (1.2, 0.6, 2.75), "camera.fov": 45.0,
                 "render.background": (0.04, 0.05, 0.08)}
-    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: preset two_drops_spheres
+    defaults = {**defaults, "render.style": "liquid"}   # the sphere look: --set render.style=spheres
 
     def setup(self):
         spacing = 1.0 / GRID_SPACE

@@ -40,7 +40,8 @@ def partials(folder: Path) -> list:
 # -- the default render, read back ------------------------------------------------------------------
 def test_render_default_sketch_12_frames_320x240(tmp_path):
     out = tmp_path / "drops.mp4"
-    rc, stdout, stderr = isoflow("render", "--frames", "12", "--size", "320x240", "-o", str(out))
+    rc, stdout, stderr = isoflow("render", "--frames", "12", "--size", "320x240", "-o", str(out),
+                                 "--set", "render.style=spheres")    # the drops as spheres, not liquid
     assert rc == 0, stderr
     assert last_line(stdout).startswith(f"wrote {out} (12 frames")
     video = iio.imread(out, index=None)
@@ -49,7 +50,7 @@ def test_render_default_sketch_12_frames_320x240(tmp_path):
     assert partials(tmp_path) == []
 
     # particle-colored pixels where the particles are, background elsewhere (frame 0 = setup's state)
-    sk = Runner(overrides={"render.width": 320, "render.height": 240}).sketch
+    sk = Runner(overrides={"render.width": 320, "render.height": 240, "render.style": "spheres"}).sketch
     pos = sk.stage["fluid"].positions
     xy, depth = sk.camera.project(pos, 320, 240)
     assert np.isfinite(xy).all()

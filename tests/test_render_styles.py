@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from isoflow import Stage
+from isoflow import behaviors as b
 from isoflow.errors import ParamError, RenderError
 from isoflow.render import Camera, DrawList, FrameSource, RenderSettings, Renderer
 from isoflow.render import ggui
@@ -195,7 +196,8 @@ def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():
     assert np.array_equal(img, again)
     # spray: a fast, lonely agent is a white sprite, not liquid
     st = Stage()
-    sp = st.swarm("spray", 1, space=None, rest_density=1000.0)
+    sp = st.swarm("spray", 1)
+    sp.behave(b.Fluid(rest_density=1000.0))     # the liquid reads the fluid's rest density
     sp.add_points(np.zeros((1, 3)), np.array([[5.0, 0.0, 0.0]]), size=0.2, density=10.0)
     im = draw(r, [(sp, {"style": "liquid"})], settings(), CAM)
     c = im[H // 2, W // 2]

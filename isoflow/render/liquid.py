@@ -4,7 +4,7 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
 
 1. **Splat** (one thread per agent): every non-spray agent writes the depth of its sphere
    (radius ``render.liquid_radius`` times the larger of its drawn radius and half the edge of
-   its own volume, mass / density, so that neighbours overlap) into a
+   its own volume, mass / the fluid behavior's rest density, so that neighbours overlap) into a
    ``u32`` depth buffer with ``atomic_min`` (a positive f32's bits order like the number),
    only where it is in front of what is already drawn; and adds its chord length
    ``2 r sqrt(1 - q^2)`` to a half-resolution **thickness** buffer. The screen box of the
@@ -85,11 +85,11 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
         spray = lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS] and \
             f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
         # the liquid's length: the larger of the drawn radius and half the edge of the agent's
-        # own volume (mass / density, where a fluid computed a density), so thinly drawn fluids close up
+        # own volume (mass / the fluid's rest density), so thinly drawn fluids close up
         vol = 4.18879 * r * r * r
         m = f1[MASS, i]
-        if dens > 0.0 and m > 0.0:   # a fluid computed its density: the agent stands for m / rho
-            vol = m / dens
+        if lu[L_REST] > 0.0 and m > 0.0:   # an agent of a fluid stands for m / rho0 of it
+            vol = m / lu[L_REST]
             r = ti.max(r, 0.5 * ti.pow(vol, 1.0 / 3.0))
         if phase == 0:
             r *= lu[L_SPLAT]
@@ -450,12 +450,13 @@ def load_sky(path: str) -> np.ndarray:
 
 
 def fluid_rest_density(swarm) -> float:
-    """The rest density of the swarm's fluid behavior (a sketch may use its own units), else the swarm's."""
+    """The rest density of the swarm's fluid behavior (a sketch may use its own units); 0 for a swarm
+    without one (its agents are then as big as they are drawn, and none is spray)."""
     for b in swarm.behaviors:
         rho = getattr(b, "rest_density", None)
         if isinstance(rho, (int, float)) and rho > 0:
             return float(rho)
-    return float(swarm.rest_density)
+    return 0.0
 
 
 class LiquidPass:

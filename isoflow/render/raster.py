@@ -791,13 +791,13 @@ class Renderer:
 
     def _agent_radius(self, sw, settings: RenderSettings, item: Particles, rest: float) -> float:
         """The liquid's length scale from the swarm's first agent: the larger of its drawn radius
-        and half the edge of its volume (mass / density), as the liquid splat takes it."""
+        and half the edge of its volume (mass / the fluid's rest density), as the liquid splat takes it."""
         if not sw.n:
             return float(settings.point_size)
-        size, mass, rho = float(sw.f1[SIZE, 0]), float(sw.f1[MASS, 0]), float(sw.f1[DENSITY, 0])
+        size, mass = float(sw.f1[SIZE, 0]), float(sw.f1[MASS, 0])
         r = (size if size > 0.0 else float(settings.point_size)) * settings.point_scale * item.radius_scale
-        if rho > 0.0 and mass > 0.0:
-            r = max(r, 0.5 * (mass / rho) ** (1.0 / 3.0))
+        if rest > 0.0 and mass > 0.0:
+            r = max(r, 0.5 * (mass / rest) ** (1.0 / 3.0))
         return r
 
     def _liquid_draw(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
