@@ -358,41 +358,62 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu:
 
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.i32):
+def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.template()):
     """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
     resolution where that is lower (a full-resolution pixel is liquid where at least half its
     bilinear weight falls on liquid pixels); clear the liquid buffers."""
     FW, FH = buf.shape[0], buf.shape[1]
     LW, LH = lcol.shape[0], lcol.shape[1]
-    for X, Y in ti.ndrange((box[0] * sc, ti.min((box[2] + 1) * sc, FW)),
-                           (box[1] * sc, ti.min((box[3] + 1) * sc, FH))):
-        if sc == 1:
+    if ti.static(sc == 1):
+        for X, Y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
             v = lcol[X, Y]
             if v != ti.u64(0xFFFFFFFFFFFFFFFF):
                 ti.atomic_min(buf[X, Y], v)
-        else:
-            fx = (X + 0.5) / sc - 0.5
-            fy = (Y + 0.5) / sc - 0.5
-            x0 = ti.cast(ti.floor(fx), ti.i32)
-            y0 = ti.cast(ti.floor(fy), ti.i32)
-            ax, ay = fx - x0, fy - y0
-            wsum, zsum = 0.0, 0.0
-            csum = vec3(0.0)
-            for dx, dy in ti.static(ti.ndrange(2, 2)):
-                xx, yy = x0 + dx, y0 + dy
+    else:
+        # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
+        # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
+        for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+            col = ti.Matrix.zero(ti.f32, 9, 3)
+            zs = ti.Vector.zero(ti.f32, 9)
+            ok = ti.Vector.zero(ti.f32, 9)
+            anyv = 0
+            for a, b in ti.static(ti.ndrange(3, 3)):
+                xx, yy = x + a - 1, y + b - 1
                 if 0 <= xx < LW and 0 <= yy < LH:
                     v = lcol[xx, yy]
                     if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                        w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay)
                         rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-                        csum += w * vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
-                                         ti.cast((rgb >> 16) & 255, ti.f32))
-                        zsum += w * ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                        wsum += w
-            if wsum >= 0.5:
-                v = pack(zsum / wsum, csum / (255.0 * wsum))
-                if v < buf[X, Y]:
-                    ti.atomic_min(buf[X, Y], v)
+                        col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
+                        col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
+                        col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
+                        zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                        ok[a * 3 + b] = 1.0
+                        anyv = 1
+            if anyv:
+                for i, j in ti.ndrange(sc, sc):
+                    X, Y = x * sc + i, y * sc + j
+                    if X < FW and Y < FH:
+                        fx = (i + 0.5) / sc - 0.5     # offset from this liquid pixel's centre, in (-0.5, 0.5)
+                        fy = (j + 0.5) / sc - 0.5
+                        ox, oy = 0, 0                 # the 2x2 block: columns ox, ox + 1 of the 3x3
+                        if fx >= 0.0:
+                            ox = 1
+                        if fy >= 0.0:
+                            oy = 1
+                        ax = fx - (ox - 1)            # weight of the right column
+                        ay = fy - (oy - 1)
+                        wsum, zsum = 0.0, 0.0
+                        csum = vec3(0.0)
+                        for dx, dy in ti.static(ti.ndrange(2, 2)):
+                            k = (ox + dx) * 3 + (oy + dy)
+                            w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay) * ok[k]
+                            csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
+                            zsum += w * zs[k]
+                            wsum += w
+                        if wsum >= 0.5:
+                            v = pack(zsum / wsum, csum / (255.0 * wsum))
+                            if v < buf[X, Y]:
+                                ti.atomic_min(buf[X, Y], v)
     for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
         lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
         zbuf[x, y] = ti.u32(0xFFFFFFFF)
