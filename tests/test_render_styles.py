@@ -244,3 +244,20 @@ def test_ambient_occlusion_darkens_the_floor_at_a_sphere_only():
     floor = (imgs[0] == imgs[0][H - 5, W // 2]).all(axis=2)
     assert (d[H - 12:, :][floor[H - 12:, :]] == 0).all()   # open floor in front: untouched
     assert d.min() < -15                                  # the floor by the sphere: darker
+
+
+def test_sky_image_is_reflected_and_a_bad_path_is_named(tmp_path):
+    import imageio.v3 as iio
+    sky = np.zeros((32, 64, 3), np.uint8)
+    sky[:16] = (255, 0, 0)     # the upper hemisphere red, the lower green
+    sky[16:] = (0, 255, 0)
+    iio.imwrite(tmp_path / "sky.png", sky)
+    r = Renderer(W, H)
+    top = Camera(position=(0.0, 3.0, 0.01), target=(0.0, 0.0, 0.0))
+    s = settings(style="liquid", liquid_fresnel=1.0, sky_image=str(tmp_path / "sky.png"))
+    img = draw(r, [(slab(), {})], s, top)
+    c = img[H // 2, W // 2]
+    assert c[0] > 200 and c[1] < 40          # looking down at water: the sky above it
+    s.sky_image = str(tmp_path / "missing.png")
+    with pytest.raises(RenderError, match=r"render.sky_image = .*missing.png.* cannot be read"):
+        draw(r, [(slab(), {})], s, top)
