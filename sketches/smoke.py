@@ -35,7 +35,7 @@ class Smoke(Sketch):
                 "shader.reverse": True, "shader.low": 0.0, "shader.high": 1.0,
                 "render.background": (0.0, 0.0, 0.0), "render.ambient": 0.6, "render.specular": 0.0,
                 "camera.position": (0.0, 1.8, 6.4), "camera.target": (0.0, 1.65, 0.0), "camera.fov": 40.0,
-                "render.blend": "additive", "shader.opacity": 0.05,
+                "render.blend": "additive", "shader.opacity": 0.025,
                 "render.point_scale": 3.0, "render.bloom": 1.0}
 
     def setup(self):

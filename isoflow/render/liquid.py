@@ -135,7 +135,7 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                         ti.atomic_min(zbuf[px, py], b)
                                 else:
                                     w = 1.0 - q2
-                                    _sprite(buf, acc, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
+                                    _sprite(buf, acc, buf, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
                                             0.85 * w * w, vec3(dx, dy, nz))
                     if phase == 0:
                         # thickness at half resolution: the chord through the sphere, behind-opaque skipped

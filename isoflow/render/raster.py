@@ -140,8 +140,20 @@ def depth_of(buf: ti.template(), x, y):
 #: blend modes of sphere-style particles (settings.BLENDS order)
 MODE_OPAQUE, MODE_ALPHA, MODE_ADD = 0, 1, 2
 #: channels of the accumulation buffer: 0-2 sum of alpha-weighted colors, 3 sum of alphas,
-#: 4 sum of log(1 - alpha) (transparent meshes and alpha sprites), 5-7 additive light
-ACC_CHANNELS = 8
+#: 4 sum of log(1 - alpha) (transparent meshes and alpha sprites)
+ACC_CHANNELS = 5
+#: additive light is summed in fixed point, three 21-bit channels of one u64 per pixel, so a
+#: fragment costs one integer atomic add (a float atomic is a compare-and-swap loop here):
+#: 1/ADD_ONE steps, up to 2^21 / ADD_ONE (4096) per channel
+ADD_ONE = 512.0
+ADD_MAX = (1 << 21) - 1
+
+
+@ti.func
+def add_unpack(v):
+    m = ti.u64(ADD_MAX)
+    return vec3(ti.cast(v & m, ti.f32), ti.cast((v >> ti.u64(21)) & m, ti.f32),
+                ti.cast((v >> ti.u64(42)) & m, ti.f32)) / ADD_ONE
 
 
 @ti.func
@@ -188,7 +200,7 @@ def shade_out(shade: ti.template(), p, u, du: ti.template()):
 
 
 @ti.func
-def _sprite(buf: ti.template(), acc: ti.template(), fu: ti.template(), mode: ti.template(),
+def _sprite(buf: ti.template(), acc: ti.template(), addp: ti.template(), fu: ti.template(), mode: ti.template(),
             lighting: ti.template(), px, py, d, rgb, a, n):
     """One fragment of an alpha or additive sprite, behind-opaque fragments dropped."""
     if d < depth_of(buf, px, py) and a > 0.0:
@@ -203,9 +215,8 @@ def _sprite(buf: ti.template(), acc: ti.template(), fu: ti.template(), mode: ti.
             ti.atomic_add(acc[px, py, 3], a1)
             ti.atomic_add(acc[px, py, 4], ti.log(1.0 - a1))
         else:
-            ti.atomic_add(acc[px, py, 5], rgb.x * a)
-            ti.atomic_add(acc[px, py, 6], rgb.y * a)
-            ti.atomic_add(acc[px, py, 7], rgb.z * a)
+            q = ti.cast(ti.math.clamp(rgb * a, 0.0, 1.0) * ADD_ONE + 0.5, ti.u64)
+            ti.atomic_add(addp[px, py], q[0] | (q[1] << ti.u64(21)) | (q[2] << ti.u64(42)))
 
 
 def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
@@ -219,7 +230,8 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
 
     @cached
     @ti.kernel
-    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, acc: ACCB, serial: ti.template()):
+    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, acc: ACCB, addp: BUF,
+              serial: ti.template()):
         W = ti.cast(fu[F_W], ti.i32)
         H = ti.cast(fu[F_H], ti.i32)
         near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
@@ -261,7 +273,7 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
                                 else:
                                     # the sprite's light spread over its area: mean falloff x pi rp^2
                                     cover = ti.min(1.0, 3.14159265 * rp * rp * (1.0 - soft + soft / 3.0))
-                                    _sprite(buf, acc, fu, mode, lighting, cx, cy, depth - r, rgb, alpha * cover,
+                                    _sprite(buf, acc, addp, fu, mode, lighting, cx, cy, depth - r, rgb, alpha * cover,
                                             vec3(0.0, 0.0, 1.0))
                         else:
                             inv = 1.0 / rp
@@ -287,7 +299,7 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
                                         else:
                                             w = 1.0 - q2
                                             f = 1.0 - soft + soft * w * w
-                                            _sprite(buf, acc, fu, mode, lighting, px, py, d, rgb, alpha * f,
+                                            _sprite(buf, acc, addp, fu, mode, lighting, px, py, d, rgb, alpha * f,
                                                     vec3(dx, dy, nz))
 
     shader.kernels[key] = splat
@@ -496,11 +508,23 @@ def _clear(buf: BUF, acc: ACCB):
 
 @cached
 @ti.kernel
-def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, first: ti.i32):
-    """One separable Gaussian pass (x when ``first``, reading the additive channels 5-7; else y)."""
-    W = ti.cast(fu[F_W], ti.i32)
-    H = ti.cast(fu[F_H], ti.i32)
-    R = ti.cast(fu[F_BLOOM_R], ti.i32)
+def _bloom_down(addp: BUF, dst: ACCB):
+    """The additive light averaged over 2x2 pixels: bloom is blurred at half resolution."""
+    W, H = addp.shape[0], addp.shape[1]
+    for x, y in ti.ndrange(dst.shape[0], dst.shape[1]):
+        c = vec3(0.0)
+        for i, j in ti.static(ti.ndrange(2, 2)):
+            c += add_unpack(addp[ti.min(2 * x + i, W - 1), ti.min(2 * y + j, H - 1)])
+        for k in ti.static(range(3)):
+            dst[x, y, k] = 0.25 * c[k]
+
+
+@cached
+@ti.kernel
+def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, axis: ti.template()):
+    """One separable Gaussian pass along ``axis`` over the half-resolution light."""
+    W, H = src.shape[0], src.shape[1]
+    R = ti.max(1, ti.cast(fu[F_BLOOM_R] * 0.5 + 0.5, ti.i32))
     sigma = ti.max(0.5 * R, 0.5)
     q = ti.exp(-1.0 / (2.0 * sigma * sigma))
     norm = 1.0
@@ -510,19 +534,15 @@ def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, first: ti.i32):
         step *= q * q
         norm += 2.0 * g
     for x, y in ti.ndrange(W, H):
-        c = vec3(0.0)
-        if first:
-            c = vec3(src[x, y, 5], src[x, y, 6], src[x, y, 7])
-        else:
-            c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
+        c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
         g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
         for j in range(1, R + 1):
             g *= step
             step *= q * q
-            if first:
+            if ti.static(axis == 0):
                 xa, xb = ti.max(x - j, 0), ti.min(x + j, W - 1)
-                c += g * (vec3(src[xa, y, 5], src[xa, y, 6], src[xa, y, 7]) +
-                          vec3(src[xb, y, 5], src[xb, y, 6], src[xb, y, 7]))
+                c += g * (vec3(src[xa, y, 0], src[xa, y, 1], src[xa, y, 2]) +
+                          vec3(src[xb, y, 0], src[xb, y, 1], src[xb, y, 2]))
             else:
                 ya, yb = ti.max(y - j, 0), ti.min(y + j, H - 1)
                 c += g * (vec3(src[x, ya, 0], src[x, ya, 1], src[x, ya, 2]) +
@@ -532,10 +552,27 @@ def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, first: ti.i32):
             dst[x, y, k] = c[k]
 
 
+@ti.func
+def _glow_at(glow: ti.template(), x, y):
+    """The half-resolution bloom at image pixel (x, y), bilinear."""
+    GW, GH = glow.shape[0], glow.shape[1]
+    fx = (x + 0.5) * 0.5 - 0.5
+    fy = (y + 0.5) * 0.5 - 0.5
+    x0 = ti.max(ti.cast(ti.floor(fx), ti.i32), 0)
+    y0 = ti.max(ti.cast(ti.floor(fy), ti.i32), 0)
+    x1, y1 = ti.min(x0 + 1, GW - 1), ti.min(y0 + 1, GH - 1)
+    ax, ay = ti.math.clamp(fx - x0, 0.0, 1.0), ti.math.clamp(fy - y0, 0.0, 1.0)
+    c = vec3(0.0)
+    for k in ti.static(range(3)):
+        c[k] = (glow[x0, y0, k] * (1.0 - ax) + glow[x1, y0, k] * ax) * (1.0 - ay) + \
+               (glow[x0, y1, k] * (1.0 - ax) + glow[x1, y1, k] * ax) * ay
+    return c
+
+
 @cached
 @ti.kernel
-def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail: ACCB, occ: F2D, fu: FU,
-             serial: ti.template()):
+def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, addp: BUF, glow: ACCB, trail: ACCB, occ: F2D,
+             fu: FU, serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write both
     images, clear."""
     H = ti.cast(fu[F_H], ti.i32)
@@ -555,10 +592,14 @@ def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, glow: ACCB, trail
             q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
             fg = True
         wa = acc[x, y, 3]
-        add = vec3(acc[x, y, 5], acc[x, y, 6], acc[x, y, 7])
-        raw = add.max() > 0.0
+        av = addp[x, y]
+        add = vec3(0.0)
+        raw = av != ti.u64(0)
+        if raw:
+            add = add_unpack(av)
+            addp[x, y] = ti.u64(0)
         if bloom > 0.0:
-            add += bloom * vec3(glow[x, y, 0], glow[x, y, 1], glow[x, y, 2])
+            add += bloom * _glow_at(glow, x, y)
         lit = add.max() > 0.5 / 255.0
         if wa > 0.0 or raw or lit or decay > 0.0 or (ao > 0.0 and fg):
             c = ti.cast(q, ti.f32) / 255.0
@@ -642,9 +683,11 @@ class Renderer:
         self._u8 = np.zeros((H, W, 3), np.uint8)
         self._buf = ti.ndarray(ti.u64, (W, H))
         self._acc = ti.ndarray(ti.f32, (W, H, ACC_CHANNELS))
+        self._add = ti.ndarray(ti.u64, (W, H))
+        self._add.fill(0)
         _clear(self._buf, self._acc)
         self._none = ti.ndarray(ti.f32, (1, 1, 4))   # stands in for the glow / trail buffers while unused
-        self._glow = None       # bloom: two (W, H, 3) buffers, made on first use
+        self._glow = None       # bloom: two half-resolution (W/2, H/2, 3) buffers, made on first use
         self._trail = None      # trails: (W, H, 4) last color and its weight, made on first use
         self._liquid = None     # the liquid passes' buffers (liquid.LiquidPass), made on first use
         self._none2 = ti.ndarray(ti.f32, (1, 1))
@@ -749,11 +792,12 @@ class Renderer:
         glow = trail = self._none
         if additive and settings.bloom > 0.0:
             if self._glow is None:
-                self._glow = (ti.ndarray(ti.f32, (self.width, self.height, 3)),
-                              ti.ndarray(ti.f32, (self.width, self.height, 3)))
-            _bloom_pass(self._acc, self._glow[0], fu, 1)
+                half = ((self.width + 1) // 2, (self.height + 1) // 2, 3)
+                self._glow = (ti.ndarray(ti.f32, half), ti.ndarray(ti.f32, half))
+            _bloom_down(self._add, self._glow[0])
             _bloom_pass(self._glow[0], self._glow[1], fu, 0)
-            glow = self._glow[1]
+            _bloom_pass(self._glow[1], self._glow[0], fu, 1)
+            glow = self._glow[0]
             self._fu.set(F_BLOOM, settings.bloom)
         fu = self._fu.sync()
         if settings.trails > 0.0:
@@ -761,7 +805,7 @@ class Renderer:
                 self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
                 self._trail.fill(0.0)
             trail = self._trail
-        _resolve(self.image, self._u8, self._buf, self._acc, glow, trail, occ, fu, self._serial_px)
+        _resolve(self.image, self._u8, self._buf, self._acc, self._add, glow, trail, occ, fu, self._serial_px)
         self.frames += 1
 
     def trail_weight(self) -> np.ndarray | None:
@@ -784,7 +828,7 @@ class Renderer:
         sh, slot = self.particle_uniforms(k, item, settings, dl.time)
         kern = particle_kernel(sh, mode)
         try:
-            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, self._acc,
+            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, self._acc, self._add,
                  backend.serial(sw.n, heavy=True))
         except ti.TaichiCompilationError as e:
             raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
