@@ -136,6 +136,13 @@ def test_user_shader_returning_rgba_and_radius(tmp_path):
         draw(r, [(b, {"shader": "halo"})], s)
 
 
+def test_liquid_resolution_auto_halves_large_images_only():
+    s = RenderSettings()
+    assert s.liquid_scale(640) == 1 and s.liquid_scale(1280) == 2
+    s.liquid_resolution = 3
+    assert s.liquid_scale(640) == 3
+
+
 def test_bad_style_and_blend_name_the_valid_ones():
     a = swarm([(0.0, 0.0, 0.0)])
     with pytest.raises(RenderError, match="spheres, liquid, surface"):
@@ -203,7 +210,7 @@ def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():
     c = im[H // 2, W // 2]
     assert c[0] == c[1] == c[2] and c[0] > 150
     dep = r.liquid.depth()
-    assert dep.shape == (H // 2, W // 2) and not dep.any()  # not in the liquid surface
+    assert dep.shape == (H, W) and not dep.any()     # not in the liquid surface (full resolution below 960 px)
 
 
 def test_liquid_same_pixels_through_ggui_canvas():

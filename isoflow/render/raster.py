@@ -849,8 +849,9 @@ class Renderer:
         sw = item.swarm
         if sw.n == 0:
             return
-        if self._liquid is None or self._liquid.scale != settings.liquid_resolution:
-            self._liquid = LiquidPass(self.width, self.height, settings.liquid_resolution)
+        scale = settings.liquid_scale(self.width)
+        if self._liquid is None or self._liquid.scale != scale:
+            self._liquid = LiquidPass(self.width, self.height, scale)
         self._liquid.frame(self._fu.host)
         slot = self._slot(("q", k))
         if slot.uni.host.shape[0] < L_SLOTS:

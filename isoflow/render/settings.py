@@ -86,9 +86,9 @@ class RenderSettings(Parametrized):
     liquid_range = Param(1.0, min=0.01, max=20.0,
                          doc="liquid: narrow-range filter: depths differing by more than this x radius are "
                              "another layer (not blurred across)")
-    liquid_resolution = Param(2, min=1, max=4,
+    liquid_resolution = Param(0, min=0, max=4,
                               doc="liquid: image pixels per liquid pixel (1 = full resolution; 2 = half, about "
-                                  "3x faster, upsampled bilinearly)")
+                                  "2x faster, upsampled bilinearly; 0 = 2 from 960 pixels wide, else 1)")
     liquid_iterations = Param(1, min=0, max=8, doc="liquid: passes (x then y) of the depth filter")
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
@@ -113,6 +113,11 @@ class RenderSettings(Parametrized):
     preset = Param("medium", choices=X264_PRESETS, doc="x264 speed preset: slower = smaller file, same quality")
 
     # -- derived ----------------------------------------------------------------
+    def liquid_scale(self, width: int) -> int:
+        """The liquid's pixels per image pixel for an image ``width`` wide (``liquid_resolution``, 0 = auto)."""
+        r = int(self.liquid_resolution)
+        return r if r > 0 else (2 if int(width) >= 960 else 1)
+
     def frame_count(self) -> int:
         """Frames to render: ``frames`` if set, else ``round(fps * seconds)`` (at least 1)."""
         if self.frames:
