@@ -85,3 +85,19 @@ def test_failed_render_leaves_no_surface_files(tmp_path):
     with pytest.raises(RenderError, match="boom"):
         render_frames(tmp_path / "v.mp4", draw, cam, st, frames=3, progress=False, surface_dir=tmp_path / "m")
     assert list((tmp_path / "m").glob("*")) == [] and not (tmp_path / "v.mp4").exists()
+
+
+def test_cli_export_surface(tmp_path):
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "ISOFLOW_ARCH": "cpu"}
+    r = subprocess.run([sys.executable, "-m", "isoflow", "render", "dam_break", "--frames", "2", "--size", "64x48",
+                        "-o", str(tmp_path / "f_%02d.png"), "--export-surface", str(tmp_path / "mesh"), "-q"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    files = sorted(p.name for p in (tmp_path / "mesh").iterdir())
+    assert files == ["fluid_00000.ply", "fluid_00001.ply"]
+    m = trimesh.load(tmp_path / "mesh" / "fluid_00001.ply", process=False)
+    assert len(m.faces) > 100
+    assert {"velocity_x", "velocity_y", "velocity_z"} <= set(m.metadata["_ply_raw"]["vertex"]["data"].dtype.names)
