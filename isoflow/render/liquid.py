@@ -41,7 +41,7 @@ import taichi as ti
 from ..errors import RenderError
 from ..swarm import DENSITY, MASS, ND1, ND3, POS, SIZE, VEL
 from ..uniforms import Uniforms
-from .raster import (ACCB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
+from .raster import (ALPB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
                      F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
 from ..launch import cached
 
@@ -61,7 +61,7 @@ L_SLOTS = 32
 
 @cached
 @ti.kernel
-def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: F2, acc: ACCB,
+def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: F2, acc: ALPB,
                  box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
     """phase 0: depth and thickness of the liquid agents (``fu`` the frame uniforms scaled to the
     liquid's resolution, ``sc`` full-resolution pixels per liquid pixel); phase 1: the spray as soft

@@ -147,6 +147,11 @@ ACC_CHANNELS = 5
 #: 1/ADD_ONE steps, up to 2^21 / ADD_ONE (4096) per channel
 ADD_ONE = 512.0
 ADD_MAX = (1 << 21) - 1
+#: alpha sprites likewise: per pixel three u64 words, (r a, g a), (b a, a) in 32-bit fields of 1/ALPHA_ONE
+#: and -log(1 - a) in 1/LOG_ONE steps (transparent meshes, few fragments, stay in the float buffer)
+ALPHA_ONE = 65536.0
+LOG_ONE = 1048576.0
+ALPB = ti.types.ndarray(dtype=ti.u64, ndim=3)
 
 
 @ti.func
@@ -209,11 +214,11 @@ def _sprite(buf: ti.template(), acc: ti.template(), addp: ti.template(), fu: ti.
             if ti.static(lighting):
                 c = light(fu, rgb, n)
             a1 = ti.min(a, 0.999)
-            ti.atomic_add(acc[px, py, 0], c.x * a1)
-            ti.atomic_add(acc[px, py, 1], c.y * a1)
-            ti.atomic_add(acc[px, py, 2], c.z * a1)
-            ti.atomic_add(acc[px, py, 3], a1)
-            ti.atomic_add(acc[px, py, 4], ti.log(1.0 - a1))
+            qc = ti.cast(ti.math.clamp(c, 0.0, 1.0) * a1 * ALPHA_ONE + 0.5, ti.u64)
+            qa = ti.cast(a1 * ALPHA_ONE + 0.5, ti.u64)
+            ti.atomic_add(acc[px, py, 0], qc[0] | (qc[1] << ti.u64(32)))
+            ti.atomic_add(acc[px, py, 1], qc[2] | (qa << ti.u64(32)))
+            ti.atomic_add(acc[px, py, 2], ti.cast(-ti.log(1.0 - a1) * LOG_ONE + 0.5, ti.u64))
         else:
             q = ti.cast(ti.math.clamp(rgb * a, 0.0, 1.0) * ADD_ONE + 0.5, ti.u64)
             ti.atomic_add(addp[px, py], q[0] | (q[1] << ti.u64(21)) | (q[2] << ti.u64(42)))
@@ -230,7 +235,7 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
 
     @cached
     @ti.kernel
-    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, acc: ACCB, addp: BUF,
+    def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, fu: FU, du: FU, buf: BUF, acc: ALPB, addp: BUF,
               serial: ti.template()):
         W = ti.cast(fu[F_W], ti.i32)
         H = ti.cast(fu[F_H], ti.i32)
@@ -571,8 +576,8 @@ def _glow_at(glow: ti.template(), x, y):
 
 @cached
 @ti.kernel
-def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, addp: BUF, glow: ACCB, trail: ACCB, occ: F2D,
-             fu: FU, serial: ti.template()):
+def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
+             occ: F2D, fu: FU, serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write both
     images, clear."""
     H = ti.cast(fu[F_H], ti.i32)
@@ -592,6 +597,17 @@ def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, addp: BUF, glow: 
             q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
             fg = True
         wa = acc[x, y, 3]
+        csum = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2])
+        lsum = acc[x, y, 4]
+        w0, w1, w2 = alp[x, y, 0], alp[x, y, 1], alp[x, y, 2]
+        if (w0 | w1 | w2) != ti.u64(0):
+            m32 = ti.u64(0xFFFFFFFF)
+            csum += vec3(ti.cast(w0 & m32, ti.f32), ti.cast(w0 >> ti.u64(32), ti.f32),
+                         ti.cast(w1 & m32, ti.f32)) / ALPHA_ONE
+            wa += ti.cast(w1 >> ti.u64(32), ti.f32) / ALPHA_ONE
+            lsum -= ti.cast(w2, ti.f32) / LOG_ONE
+            for k in ti.static(range(3)):
+                alp[x, y, k] = ti.u64(0)
         av = addp[x, y]
         add = vec3(0.0)
         raw = av != ti.u64(0)
@@ -606,8 +622,8 @@ def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, addp: BUF, glow: 
             if ao > 0.0 and fg:
                 c *= 1.0 - ao * occ[x, y]
             if wa > 0.0:
-                cover = 1.0 - ti.exp(acc[x, y, 4])
-                avg = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2]) / wa
+                cover = 1.0 - ti.exp(lsum)
+                avg = csum / wa
                 c = c * (1.0 - cover) + avg * cover
                 fg = True
             if lit:
@@ -685,6 +701,8 @@ class Renderer:
         self._acc = ti.ndarray(ti.f32, (W, H, ACC_CHANNELS))
         self._add = ti.ndarray(ti.u64, (W, H))
         self._add.fill(0)
+        self._alp = ti.ndarray(ti.u64, (W, H, 3))
+        self._alp.fill(0)
         _clear(self._buf, self._acc)
         self._none = ti.ndarray(ti.f32, (1, 1, 4))   # stands in for the glow / trail buffers while unused
         self._glow = None       # bloom: two half-resolution (W/2, H/2, 3) buffers, made on first use
@@ -805,7 +823,8 @@ class Renderer:
                 self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
                 self._trail.fill(0.0)
             trail = self._trail
-        _resolve(self.image, self._u8, self._buf, self._acc, self._add, glow, trail, occ, fu, self._serial_px)
+        _resolve(self.image, self._u8, self._buf, self._acc, self._alp, self._add, glow, trail, occ, fu,
+                 self._serial_px)
         self.frames += 1
 
     def trail_weight(self) -> np.ndarray | None:
@@ -828,7 +847,7 @@ class Renderer:
         sh, slot = self.particle_uniforms(k, item, settings, dl.time)
         kern = particle_kernel(sh, mode)
         try:
-            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, self._acc, self._add,
+            kern(sw.f3, sw.f1, sw.i1, sw.n, fu, slot.uni.sync(), self._buf, self._alp, self._add,
                  backend.serial(sw.n, heavy=True))
         except ti.TaichiCompilationError as e:
             raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
@@ -858,7 +877,7 @@ class Renderer:
             slot.uni = Uniforms(L_SLOTS)
         rest = fluid_rest_density(sw)
         self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item, rest), rest)
-        self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._acc, settings.liquid_iterations,
+        self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._alp, settings.liquid_iterations,
                           backend.serial(sw.n, heavy=True), self._serial_px)
 
     def _surface(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
