@@ -56,7 +56,7 @@ def test_alpha_blending_is_order_independent_and_weights_alpha():
     b = swarm([(0.1, 0.0, 0.3)], (0.0, 0.0, 1.0))
     ab = draw(r, [(a, {"params": {}}), (b, {})], s)
     ba = draw(r, [(b, {}), (a, {})], s)
-    assert np.abs(ab - ba).max() <= 1
+    assert np.array_equal(ab, ba)              # integer sums: exactly order-independent
     # the constant shader's alpha is 1: a hard sprite covers what is behind it
     only = draw(r, [(a, {})], s)
     assert tuple(only[H // 2, W // 2 - 6]) == (255, 0, 0)
