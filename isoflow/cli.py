@@ -25,6 +25,19 @@ def _size(text: str):
     return int(m.group(1)), int(m.group(2))
 
 
+SEED_MAX = 2 ** 31 - 1     # Taichi's random_seed is a 32-bit int
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{v} is outside [0, {SEED_MAX}]")
+    return v
+
+
 def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("sketch", nargs="?" if sketch_optional else None, default=None,
                    help="sketch name under sketches/ or a path (default: the preset's sketch, else two_drops)")
@@ -32,7 +45,7 @@ def _common(p: argparse.ArgumentParser, sketch_optional: bool = True) -> None:
     p.add_argument("--set", "-s", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter (repeatable), e.g. --set render.shader=velocity")
     p.add_argument("--arch", default=None, help="Taichi backend: cpu (default), gpu, cuda, vulkan, metal, opengl")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help=f"random seed in [0, {SEED_MAX}] (default 0)")
     _traceback_flag(p)
 
 
@@ -42,10 +55,20 @@ def _traceback_flag(p: argparse.ArgumentParser) -> None:
                    help="show Python tracebacks of errors")
 
 
+def _io_flags(p: argparse.ArgumentParser, render: bool) -> None:
+    """OSC, MIDI and audio (isoflow.io); the preset's [osc], [midi], [audio] tables say more."""
+    p.add_argument("--osc-out", metavar="HOST:PORT", help="send each frame's figures as an OSC bundle")
+    p.add_argument("--osc-in", metavar="[HOST:]PORT", help="set parameters from OSC /isoflow/param/<key path>")
+    p.add_argument("--audio", metavar="TRACK", help="drive the [audio] mappings from a track (wav, mp3, ...): "
+                   + ("the render lasts the track, and an MP4 carries it" if render else "played in a loop"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="isoflow", description="Swarms and SPH fluids: sketches, presets, video.",
                                  epilog=EPILOG)
     ap.add_argument("--traceback", action="store_true", help="show Python tracebacks of errors")
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"isoflow {__version__}")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
 
     r = sub.add_parser("render", help="render a sketch off-screen to MP4 or PNGs", epilog=EPILOG)
@@ -63,11 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--export-surface", metavar="DIR",
                    help="also write each frame's fluid surface meshes as DIR/<swarm>_<frame>.ply (pysplashsurf)")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    _io_flags(r, render=True)
 
+    from .render.window import KEYS_TEXT
     w = sub.add_parser("run", help="open a live window (orbit, pause, step, reset, reload on save)",
-                       epilog=EPILOG)
+                       epilog=f"{KEYS_TEXT}. {EPILOG}")
     _common(w)
     w.add_argument("--size", type=_size, help="window size WIDTHxHEIGHT")
+    _io_flags(w, render=False)
 
     _traceback_flag(sub.add_parser("sketches", help="list the sketches with their descriptions"))
     ps = sub.add_parser("presets", help="list the presets (of one sketch)")
@@ -88,15 +114,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     _traceback_flag(sub.add_parser("shaders", help="list the particle shaders"))
 
+    from .sweep import add_parser as add_sweep_parser
+    add_sweep_parser(sub)
+    nw = sub.add_parser("new", help="write a commented sketch and a preset into the working folder")
+    nw.add_argument("name", help="the new sketch's name (sketches/NAME.py, presets/NAME.toml)")
+    nw.add_argument("--force", action="store_true", help="overwrite existing files")
+    _traceback_flag(nw)
+
     b = sub.add_parser("bench", help="print speed and memory figures (see README)")
     b.add_argument("--arch", default=None, help="Taichi backend (default cpu)")
     b.add_argument("--only", action="append", default=[],
-                   help="run only these parts (repeat it, or a comma list): sph, boundary, render, memory, flock, tap, startup, scaling")
+                   help="run only these parts (repeat it, or a comma list): sph, simtime, boundary, render, memory, "
+                        "flock, tap, startup, scaling, sweep, osc")
+    b.add_argument("--json", action="store_true",
+                   help="tables to stderr; stdout gets one JSON object per part, {\"part\": ..., \"rows\": [...]}")
     b.add_argument("--quick", action="store_true", help="smaller sizes and fewer steps")
     b.add_argument("--reference", action="store_true",
                    help="also run ../shared/bench/splishsplash_dambreak.sh for the SPlisHSPlasH ratio")
     b.add_argument("--repeat", type=int, default=3, metavar="N",
-                   help="sph and boundary parts: N alternating rounds (of isoflow and the reference, "
+                   help="sph, simtime and boundary parts: N alternating rounds (of isoflow and the reference, "
                         "of each boundary method); medians are printed (default 3; 1 with --quick)")
 
     sub.add_parser("doctor", help="check Taichi, Vulkan (GGUI), a display and ffmpeg")
@@ -112,23 +148,45 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if not args.verb:
         ap.print_help(sys.stderr)
-        print("isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+        print("isoflow: error: no verb given (render, run, new, sweep, sketches, presets, preset, params, shaders, "
               "bench, doctor)", file=sys.stderr)
         return 2
     try:
         return _dispatch(args, ap)
-    except KeyboardInterrupt:
-        print("isoflow: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", 2)
+        print(f"isoflow: interrupted{_signal_name(signum)}", file=sys.stderr)
+        return 128 + signum
     except IsoflowError as e:
         if getattr(args, "traceback", False):
             traceback.print_exc()
         print(f"isoflow: error: {_one_line(str(e))}", file=sys.stderr)
-        return 1
+        from .errors import UsageError
+        return 2 if isinstance(e, UsageError) else 1
     except Exception as e:  # a bug: show where, then the one-line cause
         traceback.print_exc()
         print(f"isoflow: internal error: {type(e).__name__}: {_one_line(str(e))}", file=sys.stderr)
         return 1
+
+
+def summary(res, fps: float) -> str:
+    """``wrote renders/x.mp4 (360 frames, 12.0 s of video at 30 fps; rendered in 41.3 s)``:
+    the video's length and the wall time."""
+    from .render import output_kind
+    of = "of video " if output_kind(res.path) == "video" else ""
+    return (f"wrote {res.path} ({res.frames} frames, {res.frames / fps:.1f} s {of}at {fps:g} fps; "
+            f"rendered in {res.seconds:.1f} s)")
+
+
+def _signal_name(signum: int) -> str:
+    """`` by SIGTERM`` for a signal other than Ctrl-C's SIGINT, else nothing."""
+    import signal
+    if not signum or signum == signal.SIGINT:
+        return ""
+    try:
+        return f" by {signal.Signals(signum).name}"
+    except ValueError:
+        return f" by signal {signum}"
 
 
 def _one_line(text: str) -> str:
@@ -167,31 +225,47 @@ def _runner(args):
     return Runner(args.sketch, args.preset, args.sets, _overrides(args), seed=args.seed)
 
 
+def _io(run, args, realtime: bool):
+    from . import io
+    return io.attach(run, osc_out=args.osc_out, osc_in=args.osc_in, audio=getattr(args, "audio", None),
+                     realtime=realtime, track_length=getattr(args, "frames", None) is None
+                     and getattr(args, "seconds", None) is None)
+
+
 def _dispatch(args, ap) -> int:
     v = args.verb
     if v == "render":
         _init(args)
         from .output import render_to_file
-        run = _runner(args)
-        res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
-                             surface_dir=args.export_surface)
+        from .errors import raise_on_signals
+        restore = raise_on_signals()        # SIGTERM, SIGHUP: like Ctrl-C
+        try:
+            run = _runner(args)
+            with _io(run, args, realtime=False) as adapters:
+                res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
+                                     adapters=adapters, surface_dir=args.export_surface)
+        finally:
+            restore()
         if res.interrupted:
+            by = _signal_name(res.signum)
             if res.path is None:
-                print("isoflow: interrupted before the first frame was done; nothing written", file=sys.stderr)
+                print(f"isoflow: interrupted{by} before the first frame was done; nothing written", file=sys.stderr)
             else:
                 from .render import output_kind
                 what = "a valid, shorter video" if output_kind(res.path) == "video" else "PNG frames"
-                print(f"isoflow: interrupted: wrote {res.frames} frames to {res.path} ({what})",
+                print(f"isoflow: interrupted{by}: wrote {res.frames} frames to {res.path} ({what})",
                       file=sys.stderr)
-            return 130
-        print(f"wrote {res.path} ({res.frames} frames, {res.seconds:.1f} s)")
+            return 128 + (res.signum or 2)
+        print(summary(res, run.sketch.render.fps))
         return 0
     if v == "run":
         _init(args)
         from .live import run_live
         from .render.window import check_display
         check_display()   # before building: say at once when no window can open
-        run_live(_runner(args))
+        run = _runner(args)
+        with _io(run, args, realtime=True):
+            run_live(run)
         return 0
     if v == "sketches":
         from .runner import available
@@ -200,7 +274,7 @@ def _dispatch(args, ap) -> int:
         return 0
     if v == "presets":
         from . import presets as pr
-        from .runner import available, resolve_sketch
+        from .runner import available, resolve_preset_sketch, resolve_sketch
         want = resolve_sketch(args.sketch) if args.sketch else None
         for name, path in available("presets", ".toml").items():
             try:
@@ -210,7 +284,7 @@ def _dispatch(args, ap) -> int:
                 continue
             if want is not None:
                 try:
-                    mine = resolve_sketch(p.sketch, relative_to=p.path.parent) if p.sketch else None
+                    mine = resolve_preset_sketch(p.sketch, p.path) if p.sketch else None
                 except IsoflowError:
                     mine = None
                 if mine != want:
@@ -238,6 +312,15 @@ def _dispatch(args, ap) -> int:
         from .render import shading
         for name, desc in shading.shader_descriptions().items():
             print(f"{name:16s} {desc}")
+        return 0
+    if v == "sweep":
+        from . import sweep
+        return sweep.main(args)
+    if v == "new":
+        from .new import create
+        sketch, preset = create(args.name, force=args.force)
+        print(f"wrote {sketch} and {preset}; render it: isoflow render {args.name} "
+              f"(or --preset {args.name}), watch it: isoflow run {args.name}")
         return 0
     if v == "bench":
         from . import bench
@@ -270,6 +353,10 @@ def _print_params(sketch) -> None:
         for key, (owner, name, p) in sorted(pr.targets(sketch, phase).items()):
             val = owner._values[name]
             print(f"{key:36s} = {_fmt(val):18s} {p.describe():34s} {p.doc}")
+    for s in sketch.stage.swarms.values():      # what the fluid solvers report each substep
+        for b in s.behaviors:
+            for stat, doc in getattr(b, "stats_doc", {}).items():
+                print(f"{s.name}.{b.name}.{stat:{max(1, 35 - len(s.name) - len(b.name))}s}  (reported) {doc}")
 
 
 def _fmt(v) -> str:

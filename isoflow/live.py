@@ -9,7 +9,10 @@ tests drive it with a fake window (no display needed). The real window is
 * ``running``, ``take_step()`` (pause and single steps live in the window);
 * ``show(drawlist, settings, status)``, ``close()``;
 * the attributes ``controls`` (one slider each), ``camera`` (and
-  ``controller.camera``) and ``message``, which the session replaces after a rebuild.
+  ``controller.camera``) and ``message``, which the session replaces after a rebuild;
+* ``input`` (optional): the last poll's :class:`~isoflow.interact.InputFrame`, handed to
+  the sketch's ``self.mouse``, ``self.keys`` and callbacks; ``controller.sketch_mouse``
+  is set when the sketch owns the left button.
 
 Each loop turn (:meth:`LiveSession.tick`): reload if the sketch or preset file
 changed, apply a pending rebuild, poll input, advance the simulation one frame
@@ -113,6 +116,10 @@ class LiveSession:
             self._set_camera(window, sk.camera)
             window.on_reset, window.on_save_preset = self.reset, self.save_preset
         self.window = window
+        for h in runner.hooks:        # OSC/MIDI inputs (isoflow.io): setup()-only sketch params rebuild
+            h.rebuild = self.set_param
+        self.touched = None           # the key of the slider moved last (MIDI learn binds it)
+        window.on_learn = self.learn
 
     # -- what the window shows ---------------------------------------------------------
     def title(self) -> str:
@@ -122,6 +129,8 @@ class LiveSession:
     def status(self) -> str:
         sk = self.runner.sketch
         s = f"{self.runner.name}  frame {self.frame}  t = {sk.time:.2f} s"
+        for line in solver_status(sk.stage):
+            s += "  " + line
         return s + ("  [held: error]" if self.error else "")
 
     def _message(self, text: str) -> None:
@@ -161,8 +170,23 @@ class LiveSession:
 
     def _setter(self, key, owner, name, p, sketch_param: bool):
         def set_value(value):
+            self.touched = key
             self.set_param(key, value, _target=(owner, name, p, sketch_param))
         return set_value
+
+    def learn(self) -> str:
+        """MIDI learn (the ``m`` key): the next CC moved drives the slider moved last. Returns
+        what to show."""
+        midi = [h for h in self.runner.hooks if hasattr(h, "learn")]
+        if not midi:
+            msg = "MIDI learn needs a MIDI input: [midi] input = \"port name\" in the preset"
+        elif self.touched is None:
+            msg = "MIDI learn: move a slider first, then press m"
+        else:
+            midi[0].learn(self.touched)
+            msg = f"MIDI learn: move a control to bind it to {self.touched}"
+        self.info(msg)
+        return msg
 
     def control(self, key: str):
         """The window's control for ``key`` (tests and scripts)."""
@@ -327,10 +351,16 @@ class LiveSession:
         if self._controls_stale:
             self._controls_stale = False
             w.controls = self.controls()
+        self._interaction_mode()
         w.poll()
         if not w.running:
             return False
         r = self.runner
+        shader = r.sketch.render.shader
+        if r.poll_inputs():           # OSC, MIDI, audio (isoflow.io) changed a value: draw again
+            self.dirty, self.error = True, ""
+            self._controls_stale |= r.sketch.render.shader != shader
+        self._interact()
         if self.shown and not self.error and w.take_step():
             try:
                 r.advance()
@@ -351,8 +381,39 @@ class LiveSession:
         self.shown = True
         return True
 
+    # -- interaction (isoflow.interact) ---------------------------------------------------
+    def _interaction_mode(self) -> None:
+        from .interact import wants_mouse
+        ctl = getattr(self.window, "controller", None)
+        if ctl is not None:
+            ctl.sketch_mouse = wants_mouse(self.runner.sketch)
+
+    def _interact(self) -> None:
+        """Hand the window's input of this poll to the sketch: ``self.mouse``, ``self.keys``
+        and its callbacks. A callback's error holds the simulation like a draw() error."""
+        frame = getattr(self.window, "input", None)
+        if frame is None or self.error:
+            return
+        from .interact import dispatch
+        from .runner import _sketch_failure
+        sk = self.runner.sketch
+        size = getattr(self.window, "size", None) or (getattr(self.window, "width", None),
+                                                       getattr(self.window, "height", None))
+        w, h = size if all(size) else sk.render.size
+        drives = [(b, n, tuple(b._values[n])) for b, n, _ in sk.mouse._drives]
+        try:
+            called = dispatch(sk, frame, self.window.camera, int(w), int(h))
+        except Exception as e:
+            self._fail("a mouse or key callback failed",
+                       _sketch_failure(e, self.runner.sketch_path, "the callback"))
+            return
+        if called or any(tuple(b._values[n]) != v for b, n, v in drives):
+            self.dirty = True
+
     def run(self) -> None:
         """Loop until the window closes (then close it)."""
+        from .render.window import KEYS_TEXT
+        self.info(KEYS_TEXT)
         try:
             while self.tick():
                 pass
@@ -366,3 +427,22 @@ _MISSING = object()
 def run_live(runner, **kw) -> None:
     """``isoflow run``: open the window for ``runner``'s sketch and loop until it is closed."""
     LiveSession(runner, **kw).run()
+
+
+def solver_status(stage) -> list[str]:
+    """One short line per fluid solver of the stage: its last substep's iterations and density
+    error (the implicit solvers' stats), e.g. ``fluid: dfsph 2+1 it, 0.031%``."""
+    out = []
+    for s in stage.swarms.values():
+        for b in s.behaviors.active():
+            st = b.solver_stats() if hasattr(b, "solver_stats") else {}
+            if not st:
+                continue
+            its = f"{st.get('iterations', 0)}"
+            if "divergence_iterations" in st:
+                its += f"+{st['divergence_iterations']}"
+            line = f"{s.name}: {b.solver_name} {its} it, {st.get('density_error', 0.0):.3f}%"
+            if not st.get("converged", True):
+                line += " NOT CONVERGED"
+            out.append(line)
+    return out

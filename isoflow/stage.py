@@ -4,11 +4,16 @@ One frame (:meth:`Stage.step`) advances ``frame_dt * sim.speed`` of simulated
 time in substeps. Each substep, for all swarms together:
 
 1. ``before_step`` hooks (emitters add agents),
-2. integrator pre-pass (leap-frog: half kick and drift),
+2. integrator pre-pass (leap-frog: half kick and drift), or the swarm's solver's ``predict``,
 3. every space bins its swarms (counting sort by cell, dead agents dropped),
-4. the behaviors of each swarm, in stack order, accumulate accelerations,
-5. integrator post-pass (kick; stats for the next step's size and blow-up checks),
-6. ``after_step`` hooks (constraints).
+4. solvers' ``begin`` (DFSPH: densities and the divergence-free solve),
+5. the behaviors of each swarm, in stack order, accumulate accelerations,
+6. integrator post-pass (kick; stats for the next step's size and blow-up checks), or the
+   solver's ``finish`` (DFSPH: the constant-density solve and the drift),
+7. ``after_step`` hooks (constraints).
+
+A swarm whose fluid solver owns its step (:mod:`isoflow.behaviors.solver`: DFSPH, PBF)
+is advanced by the solver; every other swarm by ``sim.integrator``.
 
 Forces of a swarm may read other swarms' state: all positions belong to the
 same time when the behaviors run.
@@ -149,43 +154,61 @@ class Stage:
         self._vmax[s.name] = math.sqrt(vmax2)
         self._amax[s.name] = math.sqrt(amax2)
 
-    def _blowup(self, s: Swarm, what: str) -> None:
+    def _blowup(self, s: Swarm, what: str, advice: str | None = None, title: str = "simulation blew up") -> None:
         tuned = []
         for b in s.behaviors.active():
             vals = ", ".join(f"{k}={v:g}" for k, v in b.param_values().items() if isinstance(v, float))
             if vals:
                 tuned.append(f"{s.name}.{b.name}({vals})")
+        if advice is None:
+            advice = ("Lower stiffness or speeds, raise viscosity, or use sim.timestep='adaptive' with a smaller "
+                      "sim.cfl" if self.sim.timestep == "fixed" else
+                      "Lower stiffness or speeds, raise viscosity, or lower sim.cfl")
         raise SimulationBlowUp(
-            f"simulation blew up at frame {self.frame}, t={self.time:.4g}s, dt={self.last_dt:.3g}s: "
-            f"swarm {s.name!r}: {what}. Lower stiffness or speeds, raise viscosity, or use "
-            f"sim.timestep='adaptive' with a smaller sim.cfl; parameters: {'; '.join(tuned) or 'none'}")
+            f"{title} at frame {self.frame}, t={self.time:.4g}s, dt={self.last_dt:.3g}s: "
+            f"swarm {s.name!r}: {what}. {advice}; parameters: {'; '.join(tuned) or 'none'}")
+
+    @staticmethod
+    def solver_of(s: Swarm):
+        """The enabled behavior of ``s`` that owns its substep (an implicit fluid solver), or None."""
+        for b in s.behaviors.active():
+            if getattr(b, "owns_step", False):
+                return b
+        return None
 
     def prime(self) -> None:
         """Bin and evaluate forces at the current state (needed by leap-frog's first kick)."""
         self._bin()
+        dt = self.sim.dt if self.last_dt == 0 else self.last_dt
         for s in self._dynamic():
             it.zero_acc(s.f3, s.n, backend.serial(s.n))
-        self._forces(self.sim.dt if self.last_dt == 0 else self.last_dt)
+            sv = self.solver_of(s)
+            if sv is not None:
+                sv.begin(dt)
+        self._forces(dt)
         for s in self._dynamic():
             self._take_stats(s, it.measure(s.f3, s.n, *self._gravity(s), self._stats[s.name],
                                            backend.serial(s.n)))
         self._dirty = False
 
-    def stable_dt(self) -> float:
-        """The largest step the current state allows (adaptive mode)."""
+    def stable_dt(self, explain: bool = False):
+        """The largest step the current state allows (adaptive mode); with ``explain``, also
+        which bound sets it (a phrase for messages)."""
         cfl = self.sim.cfl
-        dt = self.sim.dt
+        dt, why = self.sim.dt, "sim.dt"
         for s in self._dynamic():
             vmax, amax = self._vmax.get(s.name, 0.0), self._amax.get(s.name, 0.0)
             for b in s.behaviors.active():
                 L = b.length_scale()
                 if L:
-                    if vmax > 0:
-                        dt = min(dt, cfl * L / vmax)
-                    if amax > 0:
-                        dt = min(dt, cfl * math.sqrt(L / amax))
-                dt = min(dt, b.dt_limit(vmax, amax))
-        return dt
+                    if vmax > 0 and cfl * L / vmax < dt:
+                        dt, why = cfl * L / vmax, f"the CFL bound on speed of {s.name}.{b.name}"
+                    if amax > 0 and cfl * math.sqrt(L / amax) < dt:
+                        dt, why = cfl * math.sqrt(L / amax), f"the CFL bound on acceleration of {s.name}.{b.name}"
+                lim = b.dt_limit(vmax, amax)
+                if lim < dt:
+                    dt, why = lim, f"{s.name}.{b.name}'s {b.dt_limit_name(vmax, amax)}"
+        return (dt, why) if explain else dt
 
     def substep(self, dt: float) -> None:
         """Advance all swarms by ``dt`` seconds (one integration step)."""
@@ -199,15 +222,27 @@ class Stage:
                 b.before_step(dt)
         dyn = self._dynamic()
         grav = {s.name: self._gravity(s) for s in dyn}
-        if leap:
-            for s in dyn:
+        solvers = {s.name: self.solver_of(s) for s in dyn}
+        for s in dyn:
+            sv = solvers[s.name]
+            if sv is not None:
+                sv.predict(dt, grav[s.name])
+            elif leap:
                 it.leapfrog_pre(s.f3, s.n, dt, *grav[s.name], backend.serial(s.n))
         self._bin()
+        for s in dyn:
+            if solvers[s.name] is not None:
+                solvers[s.name].begin(dt)
         self._forces(dt)
         post = it.leapfrog_post if leap else it.symplectic_euler_post
         stats = {}
         for s in dyn:
-            stats[s.name] = post(s.f3, s.f1, s.n, dt, *grav[s.name], self._stats[s.name], backend.serial(s.n))
+            sv = solvers[s.name]
+            if sv is not None:
+                stats[s.name] = sv.finish(dt, grav[s.name])
+            else:
+                stats[s.name] = post(s.f3, s.f1, s.n, dt, *grav[s.name], self._stats[s.name],
+                                     backend.serial(s.n))
         for s in dyn:
             for b in s.behaviors.active():
                 b.after_step(dt)
@@ -249,9 +284,17 @@ class Stage:
     def _check_substeps(self, k: int) -> None:
         if k > self.sim.max_substeps:
             worst = max(self._dynamic(), key=lambda s: self._vmax.get(s.name, 0.0))
-            self._blowup(worst, f"more than sim.max_substeps={self.sim.max_substeps} substeps in one "
-                                f"frame (|v|max={self._vmax.get(worst.name, 0):.3g} m/s, "
-                                f"|a|max={self._amax.get(worst.name, 0):.3g} m/s^2)")
+            what = (f"more than sim.max_substeps={self.sim.max_substeps} substeps in one frame "
+                    f"(|v|max={self._vmax.get(worst.name, 0):.3g} m/s, |a|max={self._amax.get(worst.name, 0):.3g} m/s^2)")
+            if self.sim.timestep == "fixed":
+                self._blowup(worst, what, f"sim.dt={self.sim.dt:g} takes that many steps: raise sim.dt or "
+                                          f"sim.max_substeps", title="too many substeps")
+            dt, why = self.stable_dt(explain=True)
+            if "viscous" in why:    # not a blow-up: the explicit viscosity's step bound is short
+                self._blowup(worst, f"{what}; the step ({dt:.3g} s) is set by {why}",
+                             "Lower the viscosity (the bound 0.125 h^2 / nu grows as it falls) or raise "
+                             "sim.max_substeps", title="too many substeps")
+            self._blowup(worst, f"{what}; the step ({dt:.3g} s) is set by {why}")
 
     def run(self, seconds: float, frame_dt: float = 1.0 / 30.0) -> None:
         """Step whole frames until ``seconds`` of video time have passed."""

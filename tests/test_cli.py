@@ -114,7 +114,8 @@ def test_every_verb_has_help_text():
 @pytest.mark.parametrize("args, rc, last", [
     (["render", "two_drop"], 1, "isoflow: error: sketch 'two_drop' not found; did you mean 'two_drops'?"),
     (["render", "--preset", "two_drops_stik"], 1,
-     "isoflow: error: preset 'two_drops_stik' not found; did you mean 'two_drops_stick' or 'two_drops_splash'?"),
+     "isoflow: error: preset 'two_drops_stik' not found; did you mean 'two_drops_stick' or 'two_drops_wcsph' or "
+     "'two_drops_dfsph'?"),
     (["render", "--size", "320by240"], 2,
      "isoflow render: error: argument --size: '320by240' is not WIDTHxHEIGHT (e.g. 1280x720)"),
     (["render", "--size", "8x8"], 1,
@@ -130,12 +131,12 @@ def test_every_verb_has_help_text():
     (["render", "--set", "stiffness=-1"], 1,
      "isoflow: error: --set: stiffness = -1: is below the minimum; expected a number in [1e-06, 1000]"),
     (["render", "--nope"], 2, "isoflow: error: unrecognized arguments: --nope"),
-    ([], 2, "isoflow: error: no verb given (render, run, sketches, presets, preset, params, shaders, "
+    ([], 2, "isoflow: error: no verb given (render, run, new, sweep, sketches, presets, preset, params, shaders, "
             "bench, doctor)"),
     (["preset"], 2, "isoflow: error: preset: give an action (save)"),
     (["bench", "--only", "sph,nosuch", "--only", "tapp"], 1,
-     "isoflow: error: bench --only nosuch, tapp: unknown; valid: sph, boundary, scaling, render, memory, "
-     "flock, tap, startup"),
+     "isoflow: error: bench --only nosuch, tapp: unknown; valid: sph, simtime, boundary, scaling, render, memory, "
+     "flock, tap, startup, sweep, osc"),
 ])
 def test_errors_end_with_a_one_line_cause(capsys, tmp_path, args, rc, last):
     got, out, err = run_main(capsys, *args, *(["-o", str(tmp_path / "x.mp4")] if args[:1] == ["render"] else []))
@@ -146,7 +147,7 @@ def test_errors_end_with_a_one_line_cause(capsys, tmp_path, args, rc, last):
 def test_odd_size_for_video_names_keys(capsys, tmp_path):
     rc, _, err = run_main(capsys, "render", "--size", "321x240", "--frames", "1", "-o", str(tmp_path / "a.mp4"))
     assert rc == 1
-    assert last_line(err).startswith("isoflow: error: render.width=321: H.264 video (yuv420p) needs an even")
+    assert last_line(err).startswith("isoflow: error: render.width=321: MP4 and WebM video (yuv420p) need an even")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -196,7 +197,8 @@ def test_export_particles(capsys, tmp_path):
     first, last = read_particles(plys[0]), read_particles(plys[-1])
     assert first["pos"].shape == (432, 3)
     sk = Runner().sketch
-    assert np.allclose(first["pos"], sk.stage["fluid"].positions, atol=1e-6)   # frame 0: setup's state
+    by_id = np.argsort(first["id"])            # frame 0's forces pass sorted the agents by cell
+    assert np.allclose(first["pos"][by_id], sk.stage["fluid"].positions, atol=1e-6)   # frame 0: setup's state
     assert not np.allclose(last["pos"], first["pos"])
 
 

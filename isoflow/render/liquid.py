@@ -473,9 +473,9 @@ def load_sky(path: str) -> np.ndarray:
 def fluid_rest_density(swarm) -> float:
     """The rest density of the swarm's fluid behavior (a sketch may use its own units); 0 for a swarm
     without one (its agents are then as big as they are drawn, and none is spray)."""
-    for b in swarm.behaviors:
-        rho = getattr(b, "rest_density", None)
-        if isinstance(rho, (int, float)) and rho > 0:
+    for b in swarm.behaviors.active():   # as Swarm.reference_density, without its fallback
+        rho = b.param_values().get("rest_density")
+        if isinstance(rho, (int, float)) and not isinstance(rho, bool) and rho > 0:
             return float(rho)
     return 0.0
 
