@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("ggui", "raster", "ggui-scene"),
                    help="ggui: off-screen GGUI canvas; raster: no Vulkan needed; ggui-scene: GGUI's own 3D scene")
     r.add_argument("--export-particles", metavar="DIR", help="also write each frame's particles as PLY files")
+    r.add_argument("--export-surface", metavar="DIR",
+                   help="also write each frame's fluid surface meshes as DIR/<swarm>_<frame>.ply (pysplashsurf)")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _io_flags(r, render=True)
 
@@ -241,7 +243,7 @@ def _dispatch(args, ap) -> int:
             run = _runner(args)
             with _io(run, args, realtime=False) as adapters:
                 res = render_to_file(run, args.output, progress=not args.quiet, export_dir=args.export_particles,
-                                     adapters=adapters)
+                                     adapters=adapters, surface_dir=args.export_surface)
         finally:
             restore()
         if res.interrupted:

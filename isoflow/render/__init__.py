@@ -126,7 +126,7 @@ class RenderResult:
 def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, settings: RenderSettings, *,
                   frames: int | None = None, sketch_dir=None, export_dir=None, stage=None,
                   progress: bool = True, source: FrameSource | None = None,
-                  fallback: bool = False) -> RenderResult:
+                  fallback: bool = False, surface_dir=None) -> RenderResult:
     """Render ``frames`` (default ``settings.frame_count()``) frames to ``output``.
 
     ``draw(i)`` advances the simulation to frame ``i`` and returns its :class:`DrawList`
@@ -134,7 +134,10 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     as PLY (all swarms of ``stage`` if given, else the swarms drawn). Ctrl-C stops
     cleanly: the video written so far is finished and kept (``interrupted=True``).
     Any other error removes the partial output and propagates. ``fallback``: see
-    :class:`FrameSource`.
+    :class:`FrameSource`. ``surface_dir``: also write each frame's surface meshes
+    (``<swarm>_<frame>.ply``, :mod:`~isoflow.render.surface`) of the swarms drawn in the
+    ``liquid`` or ``surface`` style (all drawn swarms when none is); removed again if the
+    render fails.
     """
     n = int(frames if frames is not None else settings.frame_count())
     kind = output_kind(output)
@@ -143,10 +146,16 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     own = source is None
     src = source or FrameSource(settings, sketch_dir=sketch_dir, fallback=fallback)
     writer = open_output(output, src.width, src.height, settings.fps, crf=settings.crf, preset=settings.preset)
+    exporter = surfaces = None
     try:
         exporter = ParticleExporter(export_dir, staged=True) if export_dir else None
+        if surface_dir:
+            from .surface import SurfaceExporter
+            surfaces = SurfaceExporter(surface_dir, settings)
     except BaseException:
         writer.abort()
+        if exporter is not None:
+            exporter.abort()
         raise
     bar = None
     if progress:
@@ -166,6 +175,10 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
                 exporter.export(stage if stage is not None else
                                 list({id(it.swarm): it.swarm for it in dl.items
                                       if isinstance(it, Particles)}.values()), i)
+            if surfaces is not None:
+                drawn = [it for it in dl.items if isinstance(it, Particles)]
+                fluid = [it for it in drawn if (it.style or settings.style) in ("liquid", "surface")]
+                surfaces.export(list({id(it.swarm): it.swarm for it in (fluid or drawn)}.values()), i)
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt as e:
@@ -175,6 +188,8 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
         writer.abort()
         if exporter is not None:
             exporter.abort()
+        if surfaces is not None:
+            surfaces.remove()
         raise
     finally:
         if bar is not None:
@@ -192,10 +207,15 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
         writer.abort()
         if exporter is not None:
             exporter.abort()
+        if surfaces is not None:
+            surfaces.remove()
         raise
     if exporter is not None and path is None:
         exporter.abort()
-    res = RenderResult(path, writer.frames, time.perf_counter() - t0, interrupted, exported, src.note)
+    if surfaces is not None and path is None:
+        surfaces.remove()
+    res = RenderResult(path, writer.frames, time.perf_counter() - t0, interrupted,
+                       list(exported) + (surfaces.files if surfaces else []), src.note)
     if interrupted:
         res.signum = signum
     return res
@@ -216,14 +236,15 @@ def rss_mb() -> float:
 
 def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
               backends=("raster", "ggui", "ggui-scene"), frames: int = 30, warmup: int = 3,
-              shader: str = "velocity", log: Callable[[str], None] | None = print) -> list[dict]:
+              shader: str = "velocity", log: Callable[[str], None] | None = print,
+              style: str = "spheres") -> list[dict]:
     """Frames per second (render + read back to uint8) and RSS growth per backend and count.
 
     The scene: ``count`` agents at random in a unit-radius cube, radius half their mean
     spacing, colored by the ``shader``, camera 3.5 units away. No simulation runs, so the
     numbers are the renderer's alone. Backends that cannot run (no Vulkan) are reported
-    with ``error``. Returns one dict per (backend, count): ``backend, count, fps, ms,
-    rss_growth_mb, mb_per_frame, frames``.
+    with ``error``. ``style``: ``render.style`` of the draw (spheres, liquid). Returns one dict
+    per (backend, count): ``backend, style, count, fps, ms, rss_growth_mb, mb_per_frame, frames``.
     """
     from ..stage import Stage
     results = []
@@ -235,15 +256,16 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
         s = stage.swarm(f"bench{c}", int(c), space=None)
         pts = rng.uniform(-1.0, 1.0, (int(c), 3)).astype(np.float32)
         vel = rng.normal(0.0, 1.0, (int(c), 3)).astype(np.float32)
-        s.add_points(pts, vel, size=0.5 * 2.0 / int(c) ** (1.0 / 3.0))
+        sp = 2.0 / int(c) ** (1.0 / 3.0)
+        s.add_points(pts, vel, size=0.5 * sp, spacing=sp)
         swarms[c] = s
     for be in backends:
-        settings = RenderSettings(width=width, height=height, backend=be, shader=shader)
+        settings = RenderSettings(width=width, height=height, backend=be, shader=shader, style=style)
         try:
             src = FrameSource(settings)
         except RenderError as e:
             for c in counts:
-                results.append({"backend": be, "count": int(c), "error": str(e)})
+                results.append({"backend": be, "style": style, "count": int(c), "error": str(e)})
                 if log:
                     log(f"{be:10s} {int(c):>7d} particles: skipped ({e})")
             continue
@@ -259,7 +281,7 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
                     src.frame(dl, cam)
                 dt = time.perf_counter() - t0
                 grow = rss_mb() - r0
-                res = {"backend": be, "count": int(c), "frames": frames, "fps": frames / dt,
+                res = {"backend": be, "style": style, "count": int(c), "frames": frames, "fps": frames / dt,
                        "ms": 1000.0 * dt / frames, "rss_growth_mb": grow, "mb_per_frame": grow / frames,
                        "width": width, "height": height}
                 results.append(res)
