@@ -123,30 +123,30 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
 @cached
 @ti.kernel
 def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr: NBR, nn: IDX, gw: GW,
-                alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, block: ti.i32,
-                serial: ti.template(),
+                alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, serial: ti.template(),
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
     m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
-    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). Returns the
-    largest neighbour count (the lists grow and the pass reruns when it exceeds them)."""
+    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). Returns the largest
+    neighbour count beyond the lists' width, or 0 (the lists then grow and the pass reruns).
+    One agent an iteration, no reduction: in blocks of agents (one atomic a block) Taichi's CPU
+    range-for gave this pass 1.5 ms more (measured)."""
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
-    for blk in range((n + block - 1) // block):   # the largest count: one atomic a block
-        most = 0
-        for i in range(blk * block, ti.min(n, (blk + 1) * block)):
-            most = ti.max(most, _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
-                                             use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc))
-        ti.atomic_max(stats[0], ti.cast(most, ti.f32))
+    for i in range(n):
+        cnt = _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
+                           use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc)
+        if cnt > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
+            ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
     return ti.cast(stats[0], ti.i32)
 
 
 @ti.func
 def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
           gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
-          serial: ti.template()):
+          mirrors: ti.template(), serial: ti.template()):
     """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
     changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
     density solve, dt for the divergence: what carries over to the next step's warm start)."""
@@ -159,13 +159,16 @@ def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), n
         a = ki * vec3(b[0], b[1], b[2])
         for t in range(cnt):
             j = nbr[i, t]
-            a += (ki + kk[-j - 1 if j < 0 else j]) * gw[i, t]    # a mirror pushes with its agent's k
+            if ti.static(mirrors):
+                j = -j - 1 if j < 0 else j      # a mirror pushes with its agent's k
+            a += (ki + kk[j]) * gw[i, t]
         f3[VEL, i] -= dt * a
 
 
 @ti.func
 def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(), nbr: ti.template(),
-              nn: ti.template(), gw: ti.template(), bnd: ti.template(), dt: ti.f32, density: ti.template()):
+              nn: ti.template(), gw: ti.template(), bnd: ti.template(), dt: ti.f32, density: ti.template(),
+              mirrors: ti.template()):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
     (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
     rho0 = u[U_RHO0]
@@ -175,12 +178,15 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
     div = vi.dot(vec3(b[0], b[1], b[2]))
     for t in range(cnt):
         j = nbr[i, t]
-        vj = vec3(0.0)
-        if j >= 0:
-            vj = f3[VEL, j]
-        else:           # a mirror: its agent's velocity, negated (no-slip)
-            vj = -f3[VEL, -j - 1]
-        div += gw[i, t].dot(vi - vj)
+        if ti.static(mirrors):
+            vj = vec3(0.0)
+            if j >= 0:
+                vj = f3[VEL, j]
+            else:           # a mirror: its agent's velocity, negated (no-slip)
+                vj = -f3[VEL, -j - 1]
+            div += gw[i, t].dot(vi - vj)
+        else:
+            div += gw[i, t].dot(vi - f3[VEL, j])
     r = 0.0
     if ti.static(density):
         r = f1[DENSITY, i] + dt * div - rho0
@@ -193,7 +199,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 @ti.kernel
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
-               warm: ti.f32, stats: STATS, block: ti.i32, serial: ti.template()) -> ti.f32:
+               warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template()) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
     With ``start``, the warm start: agents compressed before any pressure get ``warm`` times
@@ -209,18 +215,18 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
         for i in range(n):
             k0 = warm * f1[krow, i] / dtp
             if ti.static(not density):     # the divergence solve: only agents compressing at the start
-                if _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density) <= 0.0:
+                if _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors) <= 0.0:
                     k0 = 0.0
             kk[i] = k0
             f1[krow, i] = 0.0
-    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, serial)
+    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial)
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
     for blk in range((n + block - 1) // block):
         omega = u[U_OMEGA]
         tot = 0.0
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
-            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density)
+            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors)
             k_now = f1[krow, i] / dtp
             kk[i] = ti.max(k_now + omega * r * alpha[i] / (dt * dt), 0.0) - k_now
             tot += ti.max(r, 0.0)
@@ -290,6 +296,7 @@ class DFSPH(ImplicitSolver):
                             doc="divergence solve: agents below this density (in rho0, walls included) are at a "
                                 "free surface and left alone")
 
+    _mirrors = False     # mirror particles take part (set by begin)
     #: the share of the previous step's pressures each solve starts from
     WARM_DENSITY = 0.9
     WARM_DIVERGENCE = 1.0
@@ -307,6 +314,7 @@ class DFSPH(ImplicitSolver):
         if sp is None:
             raise RuntimeError(f"fluid {self.param_prefix!r}: its swarm is in no space")
         slots = self._boundaries(dt)
+        self._mirrors = bool(slots[4])        # the mirror slot is in use: its ghosts are in the lists
         u = self.uniforms.sync()
         ws = self.ws
         ws.ensure(s.capacity)
@@ -314,7 +322,7 @@ class DFSPH(ImplicitSolver):
         cs = sp.cell_start(s)
         while True:
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
-                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], heavy_block(), ser, *slots)
+                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots)
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)
@@ -365,7 +373,7 @@ class DFSPH(ImplicitSolver):
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
-                             dt, dtp, density, it == 0, warm, ws.stats, heavy_block(), ser) * scale
+                             dt, dtp, density, it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1
