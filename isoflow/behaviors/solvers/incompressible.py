@@ -60,20 +60,20 @@ import numpy as np
 import taichi as ti
 
 from ... import backend
-from ...errors import ParamError
-from ...params import Param
-from ...uniforms import Uniforms
-from ...kernels import coefficient_values
-from ..boundary.common import fluid_spacing
-from ..solver import FluidSolver
 from ...backend import REDUCE_BLOCK
-from ...kernels import (coeffs_from, cubic, cubic_from, cubic_grad, cubic_lattice_scale, cubic_np, cubic_values, cubic_w_dw,
-                        viscosity_lap)
+from ...errors import ParamError
+from ...kernels import (coefficient_values, coeffs_from, cubic, cubic_from, cubic_grad, cubic_lattice_scale,
+                        cubic_np, cubic_values, cubic_w_dw, viscosity_lap)
 from ...launch import cached
-from ...sdf import SDF3, sdf_info, sdf_value_normal
-from ...space import GridND, cell_coord, load_grid, reach, row_span
+from ...params import Param
+from ...sdf import sdf_info, sdf_value_normal
+from ...space import cell_coord, reach, row_span
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
-from ..fluid import U_BFRICTION, U_BSCALE, U_MFRICTION, U_MU, U_RHO0, U_SDF, UNI, ZR, ZTAB, ZV, wall_params, ztable, boundary_slots
+from ...uniforms import Uniforms
+from ..boundary.common import fluid_spacing
+from ..fluid import (U_BFRICTION, U_BSCALE, U_MFRICTION, U_MU, U_RHO0, U_SDF, UNI, ZV, boundary_slots, wall_params,
+                     ztable)
+from ..solver import FluidSolver
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
