@@ -130,7 +130,7 @@ class LiveSession:
         sk = self.runner.sketch
         s = f"{self.runner.name}  frame {self.frame}  t = {sk.time:.2f} s"
         for line in solver_status(sk.stage):
-            s += "  " + line
+            s += "\n" + line           # a line of the panel each
         return s + ("  [held: error]" if self.error else "")
 
     def _message(self, text: str) -> None:

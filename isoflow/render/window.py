@@ -362,8 +362,9 @@ class LiveWindow:
     def _panel(self, settings, status: str) -> None:
         x, y, w, h = self.PANEL
         with self.gui.sub_window("isoflow", x, y, w, h) as g:
-            if status:
-                g.text(status)
+            for part in status.split("\n") if status else ():
+                for line in wrap(part, self.panel_px):    # long status lines wrap like messages
+                    g.text(line)
             g.text("paused" if self.paused else f"{self.fps:5.1f} fps")
             if self.message:
                 for line in wrap(self.message, self.panel_px):
