@@ -127,11 +127,12 @@ def neighbours_per_agent(st, f) -> float:
     return float(off[-1]) / max(1, f.n)
 
 
-def reference(radius: float) -> dict | None:
+def _run_reference(args: list[str], timeout: float = 1800) -> dict | None:
+    """The figures ``splishsplash_dambreak.sh ARGS`` prints (key=value), or None with a note."""
     if not REFERENCE.exists():
         return None
     try:
-        out = subprocess.run(["bash", str(REFERENCE), str(radius)], capture_output=True, text=True, timeout=1800)
+        out = subprocess.run(["bash", str(REFERENCE), *args], capture_output=True, text=True, timeout=timeout)
     except (OSError, subprocess.TimeoutExpired) as e:
         print(f"  (reference failed: {e})")
         return None
@@ -139,8 +140,12 @@ def reference(radius: float) -> dict | None:
     if not line:
         print(f"  (reference printed no figures: {out.stderr.strip()[-300:]})")
         return None
-    kv = dict(tok.split("=") for tok in line[-1].split()[1:])
-    return {k: float(v) for k, v in kv.items()}
+    return {k: float(v) for k, v in (tok.split("=") for tok in line[-1].split()[1:])}
+
+
+def reference(radius: float) -> dict | None:
+    """SPlisHSPlasH's WCSPH on the scene (per-step figures)."""
+    return _run_reference([str(radius)])
 
 
 def part_sph(args) -> None:
@@ -517,19 +522,7 @@ def simulate(radius: float, solver: str, seconds: float, sim: dict | None = None
 def reference_dfsph(radius: float, seconds: float, compression: bool = False) -> dict | None:
     """SPlisHSPlasH's DFSPH (its method 4) on the same scene: wall seconds per simulated second,
     or with ``compression`` its mean and max compression (a separate run: the export is timed)."""
-    if not REFERENCE.exists():
-        return None
-    cmd = ["bash", str(REFERENCE), str(radius), "4", str(seconds)] + (["compression"] if compression else [])
-    try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        print(f"  (reference failed: {e})")
-        return None
-    line = [ln for ln in out.stdout.splitlines() if ln.startswith("splishsplash")]
-    if not line:
-        print(f"  (reference printed no figures: {out.stderr.strip()[-300:]})")
-        return None
-    return {k: float(v) for k, v in (tok.split("=") for tok in line[-1].split()[1:])}
+    return _run_reference([str(radius), "4", str(seconds)] + (["compression"] if compression else []), 3600)
 
 
 def part_simtime(args) -> dict:
