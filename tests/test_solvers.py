@@ -262,3 +262,19 @@ def test_the_solvers_figures_reach_the_live_status_line_and_isoflow_params(capsy
     assert main(["params", "dam_break"]) == 0
     out = capsys.readouterr().out
     assert "fluid.fluid.tolerance" in out and "fluid.fluid.divergence_iterations" in out and "(reported)" in out
+
+
+@pytest.mark.parametrize("name", IMPLICIT)
+def test_the_implicit_solvers_give_the_same_bits_in_either_cpu_pass_layout(name, monkeypatch):
+    # the implicit solvers' passes have one layout (one agent a thread) on every backend; the
+    # explicit fluid's cell-grouped CPU layout (isoflow.space.BY_CELL) must not change them
+    import isoflow.space as space
+    out = []
+    for by_cell in (True, False):
+        monkeypatch.setattr(space, "BY_CELL", by_cell)
+        st, f, fl, _ = column(name, H=0.2)
+        for _ in range(3):
+            st.step(1 / 30)
+        out.append(f.state())
+    for k in ("pos", "vel", "density", "pressure"):
+        np.testing.assert_array_equal(out[0][k], out[1][k])
