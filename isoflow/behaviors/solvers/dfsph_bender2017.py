@@ -300,6 +300,10 @@ class DFSPH(ImplicitSolver):
     #: the share of the previous step's pressures each solve starts from
     WARM_DENSITY = 0.9
     WARM_DIVERGENCE = 1.0
+    #: the divergence solve iterates at least once after its warm start, as the authors' code does
+    #: (measured: none when the warm start already meets the tolerance is 6-9% faster in the dam
+    #: break, but its mean compression rises from 0.145% to 0.165%)
+    MIN_DIVERGENCE_ITERATIONS = 1
 
     def write_solver_uniforms(self, u) -> None:
         u.set(U_SURFACE, [self.surface_density, self.omega])
@@ -362,7 +366,7 @@ class DFSPH(ImplicitSolver):
         if density:
             tol, lo, hi = self.tolerance, self.min_iterations, self.max_iterations
         else:
-            tol, lo, hi = self.divergence_tolerance, 1, self.max_divergence_iterations
+            tol, lo, hi = self.divergence_tolerance, self.MIN_DIVERGENCE_ITERATIONS, self.max_divergence_iterations
         lo = min(lo, hi)
         kk = ws["k"]
         # the warm-start rows keep what carries over between steps of another size: the pressure
