@@ -415,7 +415,6 @@ class ImplicitSolver(FluidSolver):
         self.uniforms = Uniforms(U_SIZE)
         self.ws = Workspace()
         self._stats: dict = {}
-        self._slots_now = None
         self.unconverged = 0      # substeps whose solve stopped at max_iterations
 
     def on_attach(self) -> None:
@@ -460,13 +459,7 @@ class ImplicitSolver(FluidSolver):
             b.prepare(self, dt)
         self._write_uniforms()
         sl = boundary_slots(self, bs, dt)
-        self._slots_now = (*sl["bp"], *sl["mp"], *sl["ww"], *sl["mp_source"])
-        return self._slots_now
-
-    def _check_iterations(self) -> None:
-        if self.min_iterations > self.max_iterations:
-            raise ParamError(f"{self.param_prefix}.min_iterations={self.min_iterations} exceeds "
-                             f"max_iterations={self.max_iterations}")
+        return (*sl["bp"], *sl["mp"], *sl["ww"], *sl["mp_source"])
 
     def compression(self) -> tuple[float, float]:
         """(mean, max) of rho/rho0 - 1 over the agents above rest density, now."""
