@@ -73,7 +73,9 @@ def resting(name, method):
             top = np.percentile(p[:, 1], 99) + 0.02        # the free surface
             mid = np.abs(p[:, 1] - top / 2) < 0.04
             ratios.append(pr[mid].mean() / (1000.0 * G * top / 2))
-        _RESTING[key] = {"rows": rows, "ke": float(np.mean(kes)), "fluid": fl,
+        low = f.positions[:, 1]
+        gap = float(low[low < 0.04].mean() / 0.02)        # the first layer's height, in half spacings
+        _RESTING[key] = {"rows": rows, "ke": float(np.mean(kes)), "fluid": fl, "floor_gap": gap,
                          "leaked": leaked(Boundaries([box]), f, 0.04), "ratio": float(np.mean(ratios))}
     return _RESTING[key]
 
@@ -92,11 +94,18 @@ def test_a_resting_column_holds_the_rest_density_and_each_solve_converges(name, 
     assert r["leaked"] == 0
 
 
+@pytest.mark.parametrize("method", ["wall_weights", "virtual_particles"])
+def test_dfsph_rests_the_first_layer_half_a_spacing_above_the_floor(method):
+    # where the walls' tables and calibration put it: the walls push back with 1.5 k_i (WALL_MIRROR);
+    # with k_i alone the fluid pressed the first layer to 0.66 half spacings over wall weights
+    assert 0.8 < resting("dfsph", method)["floor_gap"] < 1.2
+
+
 #: how close DFSPH's mid-depth pressure (both solves' pressures, averaged) comes to rho0 g (H - y).
-#: Measured on this 10 x 10 x 6 column: 1.21-1.23 for every boundary method; the split between
-#: the density and the divergence solve's share moves from frame to frame (the density share alone
-#: reads 0.96 on virtual particles, 1.17 on wall weights, 0.76 on mirrors). Not the issue's 5%.
-HYDROSTATIC = 0.3
+#: Measured on this 10 x 10 x 6 column: 1.13 on wall weights, 1.15 on virtual particles, 1.04 on
+#: mirrors (1.21-1.23 for each while the walls pushed back with k_i alone); the split between the
+#: density and the divergence solve's share moves from frame to frame. Not the issue's 5%.
+HYDROSTATIC = 0.2
 
 
 @pytest.mark.parametrize("method", list(METHODS))
