@@ -98,17 +98,19 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
                  bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
                  use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
                  use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-                 use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32):
+                 use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32,
+                 divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32):
     """:func:`_begin_pass` for agent i; returns its neighbour count."""
     g = load_grid(grid)
     k = coeffs_from(u, 0)
     cw = cubic_from(u, U_CUBIC)
     xi = f3[POS, i]
-    rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
+    rho, S, Q, cnt, av, ax, div = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous, divergence)
     rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
                                 mi, msrc)
     if ti.static(use_mp):   # mirrors as ghost agents in the lists
-        mr, mS, mQ, mc, cnt = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw)
+        mr, mS, mQ, mc, cnt, mdiv = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw, f3)
+        div += mdiv
         rho += mr
         S += mS
         Q += mQ
@@ -124,6 +126,13 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
     f1[DENSITY, i] = rho
     nn[i] = cnt
     bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
+    if ti.static(divergence):
+        # the divergence solve's warm start (see _iteration): the impulse of the last step for
+        # the agents compressing now (D rho / Dt > 0, not at a free surface), none for the others
+        k0 = 0.0
+        if rho >= u[U_SURFACE] * u[U_RHO0] and div + gb.dot(f3[VEL, i]) > 0.0:
+            k0 = warm * f1[kvrow, i] / dt
+        kk[i] = k0
     acc = vec3(0.0)
     if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
         rho0 = u[U_RHO0]
@@ -140,10 +149,13 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                 alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, serial: ti.template(),
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
-                use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> ti.i32:
+                use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32,
+                divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
     m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
-    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). Returns the largest
+    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). With ``divergence``, the
+    divergence solve's warm start into ``kk`` from the row ``kvrow`` (the rate of compression is
+    summed over the same neighbours: one pass less than a start of its own). Returns the largest
     neighbour count beyond the lists' width, or 0 (the lists then grow and the pass reruns).
     One agent an iteration, no reduction: in blocks of agents (one atomic a block) Taichi's CPU
     range-for gave this pass 1.5 ms more (measured)."""
@@ -151,7 +163,8 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     ti.loop_config(serialize=serial)
     for i in range(n):
         cnt = _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
-                           use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc)
+                           use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
+                           divergence, kk, kvrow, dt, warm)
         if cnt > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
             ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
     return ti.cast(stats[0], ti.i32)
@@ -160,14 +173,18 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
 @ti.func
 def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
           gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
-          mirrors: ti.template(), serial: ti.template()):
+          mirrors: ti.template(), serial: ti.template(), fresh: ti.template()):
     """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
     changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
-    density solve, dt for the divergence: what carries over to the next step's warm start)."""
+    density solve, dt for the divergence: what carries over to the next step's warm start), or
+    with ``fresh`` (a solve's first kick) start it."""
     ti.loop_config(serialize=serial)
     for i in range(n):
         ki = kk[i]
-        f1[krow, i] += ki * dtp
+        if ti.static(fresh):
+            f1[krow, i] = ki * dtp
+        else:
+            f1[krow, i] += ki * dtp
         cnt = ti.min(nn[i], nbr.shape[1])
         b = bnd[i]
         a = (WALL_MIRROR * ki) * vec3(b[0], b[1], b[2])
@@ -213,11 +230,13 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 @ti.kernel
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
-               warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template()) -> ti.f32:
+               warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template(),
+               fresh: ti.template()) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
-    With ``start``, the warm start: agents compressed before any pressure get ``warm`` times
-    the previous step's dt-free pressure, the others none. Then the kick of the pending
+    With ``start`` (the density solve), the warm start: every agent gets ``warm`` times the
+    previous step's pressure (the divergence solve's warm start is made by the begin pass, and
+    its first iteration is ``fresh``: the kick restarts the row). Then the kick of the pending
     change of k (:func:`_kick`), then the residual r at the new velocities and the relaxed,
     projected Jacobi update of each agent's total k for the step:
     ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)`` (eqs. 11 and 13, both r alpha / dt^2;
@@ -227,13 +246,9 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     if ti.static(start):
         ti.loop_config(serialize=serial)
         for i in range(n):
-            k0 = warm * f1[krow, i] / dtp
-            if ti.static(not density):     # the divergence solve: only agents compressing at the start
-                if _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors) <= 0.0:
-                    k0 = 0.0
-            kk[i] = k0
+            kk[i] = warm * f1[krow, i] / dtp
             f1[krow, i] = 0.0
-    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial)
+    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial, fresh)
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
     for blk in range((n + block - 1) // block):
@@ -340,7 +355,9 @@ class DFSPH(ImplicitSolver):
         cs = sp.cell_start(s)
         while True:
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
-                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots)
+                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots,
+                               bool(self.divergence), ws["k"], s.attrs[ROW_KAPPA_V].row, dt,
+                               self.WARM_DIVERGENCE if self.warm_start else 0.0)
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)
@@ -391,7 +408,8 @@ class DFSPH(ImplicitSolver):
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
-                             dt, dtp, density, it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser) * scale
+                             dt, dtp, density, density and it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser,
+                             not density and it == 0) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1

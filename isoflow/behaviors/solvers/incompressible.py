@@ -161,7 +161,7 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
 @ti.func
 def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
            k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(), record_gw: ti.template(),
-           viscous: ti.template()):
+           viscous: ti.template(), divergence: ti.template()):
     """One agent's fluid sums over the grid: rho (eq. 6), S = sum m_j grad W, Q = m_i sum m_j
     |grad W|^2; records the neighbours (and with ``record_gw`` their m_j grad W_ij) into row i
     of ``nbr`` / ``gw``. Returns the count too, which may exceed the row (the caller grows it).
@@ -169,7 +169,8 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
     and ``sum_j m_j W (v_j - v_i)``, for the caller to divide by rho0: the rest volumes
     m_j / rho0 stand for m_j / rho_j (the fluid is incompressible to the solver's tolerance,
     and the neighbours' summation densities are not known yet when the pass reaches agent i):
-    one pass instead of two."""
+    one pass instead of two. With ``divergence``, also the fluid's part of the density's rate of
+    change ``sum_j m_j grad W_ij . (v_i - v_j)`` (DFSPH's divergence residual at the start)."""
     mi = f1[MASS, i]
     vi = f3[VEL, i]
     rho = 0.0
@@ -177,6 +178,7 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
     Q = 0.0
     av = vec3(0.0)
     ax = vec3(0.0)
+    dv = 0.0
     cnt = 0
     cap = nbr.shape[1]
     c = cell_coord(xi, g)
@@ -195,30 +197,36 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
                     gv = (mj * dwr) * d                        # m_j grad W_ij
                     S += gv
                     Q += mj * dwr * dwr * r2                   # m_j |grad W|^2, times m_i below
-                    if ti.static(viscous):
-                        dv = f3[VEL, j] - vi
-                        av += (mj * k.visc_lap * (k.h - r)) * dv
-                        ax += (mj * w) * dv
+                    if ti.static(viscous or divergence):
+                        vij = f3[VEL, j] - vi
+                        if ti.static(viscous):
+                            av += (mj * k.visc_lap * (k.h - r)) * vij
+                            ax += (mj * w) * vij
+                        if ti.static(divergence):
+                            dv -= gv.dot(vij)
                     if cnt < cap:
                         nbr[i, cnt] = j
                         if ti.static(record_gw):
                             gw[i, cnt] = gv
                     cnt += 1
-    return rho, S, Q * mi, cnt, av, ax
+    return rho, S, Q * mi, cnt, av, ax, dv
 
 
 @ti.func
 def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.template(), mcs: ti.template(),
                    mi: ti.template(), msrc: ti.i32, g: ti.template(), k: ti.template(), cw: ti.template(),
-                   nbr: ti.template(), gw: ti.template()):
+                   nbr: ti.template(), gw: ti.template(), f3: ti.template()):
     """DFSPH's mirrors as ghost agents: each mirror b within h of agent i is recorded in i's list
     as ``-(source + 1)`` with m_b grad W_ib, so that the solves see it move and push with its
-    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count); the
-    agent's own mirror responds to its own k twice (S counts it twice)."""
+    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count, the
+    mirrors' part of the density's rate of change); the agent's own mirror responds to its own k
+    twice (S counts it twice)."""
     rho = 0.0
     S = vec3(0.0)
     Q = 0.0
     c = 0.0
+    dv = 0.0
+    vi = f3[VEL, i]
     cap = nbr.shape[1]
     cc = cell_coord(xi, g)
     R = reach(k.h, g)
@@ -233,6 +241,7 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
                 rho += m * cubic(r2, cw)
                 gv = m * cubic_grad(d, r2, cw)
                 c += m * viscosity_lap(ti.sqrt(r2), k)
+                dv += gv.dot(vi + f3[VEL, src])      # the mirror moves at -v_source
                 if src == i:
                     S += 2.0 * gv
                 else:
@@ -242,7 +251,7 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
                     nbr[i, cnt] = -(src + 1)
                     gw[i, cnt] = gv
                 cnt += 1
-    return rho, S, Q, c, cnt
+    return rho, S, Q, c, cnt, dv
 
 
 @ti.func

@@ -108,7 +108,7 @@ def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, bui
             rho, S, Q = 0.0, vec3(0.0), 0.0
             if ti.static(build):
                 cnt = 0
-                rho, S, Q, cnt, _av, _ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, False, False)
+                rho, S, Q, cnt, _av, _ax, _dv = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, False, False, False)
                 nn[i] = cnt
                 most = ti.max(most, cnt)
             else:
