@@ -273,17 +273,34 @@ def test_the_solvers_figures_reach_the_live_status_line_and_isoflow_params(capsy
     assert "fluid.fluid.tolerance" in out and "fluid.fluid.divergence_iterations" in out and "(reported)" in out
 
 
-@pytest.mark.parametrize("name", IMPLICIT)
-def test_the_implicit_solvers_give_the_same_bits_in_either_cpu_pass_layout(name, monkeypatch):
-    # the implicit solvers' passes have one layout (one agent a thread) on every backend; the
-    # explicit fluid's cell-grouped CPU layout (isoflow.space.BY_CELL) must not change them
+def test_pbf_gives_the_same_bits_in_either_cpu_pass_layout(monkeypatch):
+    # PBF's passes have one layout (one agent a thread) on every backend; the cell-grouped CPU
+    # layout of the other passes (isoflow.space.BY_CELL) must not change them
     import isoflow.space as space
     out = []
     for by_cell in (True, False):
         monkeypatch.setattr(space, "BY_CELL", by_cell)
-        st, f, fl, _ = column(name, H=0.2)
+        st, f, fl, _ = column("pbf", H=0.2)
         for _ in range(3):
             st.step(1 / 30)
         out.append(f.state())
     for k in ("pos", "vel", "density", "pressure"):
         np.testing.assert_array_equal(out[0][k], out[1][k])
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_dfsph_cell_grouped_begin_pass_equals_one_agent_at_a_time(monkeypatch, method):
+    # on the CPU DFSPH's begin pass takes a cell's agents in chunks (incompressible.gather_chunk):
+    # the same neighbours in the same order, so the same lists and sums up to float rounding
+    import isoflow.space as space
+    for steps, tol in ((1, 1e-6), (5, 1e-4)):
+        out = []
+        for by_cell in (True, False):
+            monkeypatch.setattr(space, "BY_CELL", by_cell)
+            st, f, fl, _ = column("dfsph", method, H=0.2)
+            for _ in range(steps):
+                st.substep(1 / 300)
+            out.append(f.state())
+        assert np.array_equal(out[0]["id"], out[1]["id"])
+        for k in ("pos", "vel", "density", "pressure"):
+            assert np.abs(out[0][k] - out[1][k]).max() <= tol * np.abs(out[1][k]).max(), (k, steps)

@@ -62,12 +62,12 @@ from ...kernels import coeffs_from, cubic_from
 from ...integrate import flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
-from ...space import GridND, load_grid
+from ...space import LANES, GridND, cell_group, cell_rows, grouped_by_cell, load_grid, reach
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...sdf import SDF3
 from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
-                             gather_mirrors, heavy_block, serial)
+                             gather_chunk, gather_mirrors, heavy_block, serial)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -93,23 +93,21 @@ WALL_MIRROR = 1.5
 
 
 @ti.func
-def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.template(), grid: ti.template(),
-                 u: ti.template(), nbr: ti.template(), nn: ti.template(), gw: ti.template(), alpha: ti.template(),
-                 bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
-                 use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
-                 use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-                 use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32,
-                 divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32):
-    """:func:`_begin_pass` for agent i; returns its neighbour count."""
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    cw = cubic_from(u, U_CUBIC)
-    xi = f3[POS, i]
-    rho, S, Q, cnt, av, ax, div = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous, divergence)
+def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.i32, av: vec3, ax: vec3,
+                  div: ti.f32, f3: ti.template(), f1: ti.template(), g: ti.template(), k: ti.template(),
+                  cw: ti.template(), u: ti.template(), nbr: ti.template(), nn: ti.template(), gw: ti.template(),
+                  alpha: ti.template(), bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
+                  use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                  use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                  use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32,
+                  divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32):
+    """:func:`_begin_pass` for agent i after its fluid sums (:func:`gather`): the walls' terms,
+    the factor, the rows; returns its neighbour count."""
     rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
                                 mi, msrc)
     if ti.static(use_mp):   # mirrors as ghost agents in the lists
-        mr, mS, mQ, mc, cnt, mdiv = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw, f3)
+        mr, mS, mQ, mc, cnt2, mdiv = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw, f3)
+        cnt = cnt2
         div += mdiv
         rho += mr
         S += mS
@@ -150,7 +148,8 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32,
-                divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32) -> ti.i32:
+                divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32,
+                by_cell: ti.template()) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
     m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
     (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). With ``divergence``, the
@@ -162,11 +161,39 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
     for i in range(n):
-        cnt = _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
-                           use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
-                           divergence, kk, kvrow, dt, warm)
-        if cnt > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
-            ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
+        g = load_grid(grid)
+        k = coeffs_from(u, 0)
+        cw = cubic_from(u, U_CUBIC)
+        first, last = i, i + 1
+        most = 0
+        if ti.static(by_cell):
+            c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
+            if last > i and reach(k.h, g) == 1:
+                B, E = cell_rows(cs, g, c, k.h)
+                base = i
+                while base < last:
+                    rho, Sx, Sy, Sz, Q, cnt, avx, avy, avz, axx, axy, axz, dv = gather_chunk(
+                        base, last, B, E, f3, f1, k, cw, nbr, gw, viscous, divergence)
+                    for l in ti.static(range(LANES)):
+                        a = base + l
+                        if a < last:
+                            got = _finish_agent(a, f3[POS, a], rho[l], vec3(Sx[l], Sy[l], Sz[l]), Q[l], cnt[l],
+                                                vec3(avx[l], avy[l], avz[l]), vec3(axx[l], axy[l], axz[l]), dv[l],
+                                                f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd, viscous, w3,
+                                                use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
+                                                divergence, kk, kvrow, dt, warm)
+                            most = ti.max(most, got)
+                    base += LANES
+                last = i    # done
+        for a in range(first, last):
+            xa = f3[POS, a]
+            rho, S, Q, cnt, av, ax, div = gather(a, xa, f3, f1, cs, g, k, cw, nbr, gw, True, viscous, divergence)
+            got = _finish_agent(a, xa, rho, S, Q, cnt, av, ax, div, f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd,
+                                viscous, w3, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
+                                divergence, kk, kvrow, dt, warm)
+            most = ti.max(most, got)
+        if most > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
+            ti.atomic_max(stats[0], ti.cast(most, ti.f32))
     return ti.cast(stats[0], ti.i32)
 
 
@@ -357,7 +384,7 @@ class DFSPH(ImplicitSolver):
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
                                ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots,
                                bool(self.divergence), ws["k"], s.attrs[ROW_KAPPA_V].row, dt,
-                               self.WARM_DIVERGENCE if self.warm_start else 0.0)
+                               self.WARM_DIVERGENCE if self.warm_start else 0.0, grouped_by_cell())
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)

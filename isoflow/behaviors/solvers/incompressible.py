@@ -67,7 +67,7 @@ from ...kernels import (coefficient_values, coeffs_from, cubic, cubic_from, cubi
 from ...launch import cached
 from ...params import Param
 from ...sdf import sdf_info, sdf_value_normal
-from ...space import cell_coord, reach, row_span
+from ...space import LANES, cell_coord, chunk_lanes, reach, row_span, vecL
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..boundary.common import fluid_spacing
@@ -77,6 +77,7 @@ from ..solver import FluidSolver
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
+ivecL = ti.types.vector(LANES, ti.i32)
 #: the wall weight tables' rows of the cubic kernel: the wall's density share and its gradient
 ZC, ZCG = 3, 4
 #: the cubic spline's constants (1/h, and its scaled factors) in the uniform block
@@ -210,6 +211,76 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
                             gw[i, cnt] = gv
                     cnt += 1
     return rho, S, Q * mi, cnt, av, ax, dv
+
+
+@ti.func
+def gather_chunk(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
+                 f1: ti.template(), k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(),
+                 viscous: ti.template(), divergence: ti.template()):
+    """:func:`gather` (with ``record_gw``) for the up to LANES agents ``base ..`` of one cell at
+    once, over the nine row ranges ``B``, ``E`` they share (:func:`isoflow.space.cell_rows`):
+    each candidate is loaded once and tested against every lane; a lane it reaches gets the
+    same terms, in the same order, as :func:`gather` gives that agent alone (so the lists and
+    sums are the same bits). Returns per lane (one vector component each) rho, S (three
+    vectors), Q (times the lane's mass), the count, the viscous and XSPH sums (three vectors
+    each) and the rate of compression, as :func:`gather`."""
+    X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
+    VX, VY, VZ = chunk_lanes(base, last, f3, VEL, 0.0)
+    rho = vecL(0.0)
+    Sx, Sy, Sz = vecL(0.0), vecL(0.0), vecL(0.0)
+    Q = vecL(0.0)
+    cnt = ivecL(0)
+    avx, avy, avz = vecL(0.0), vecL(0.0), vecL(0.0)
+    axx, axy, axz = vecL(0.0), vecL(0.0), vecL(0.0)
+    dv = vecL(0.0)
+    cap = nbr.shape[1]
+    for rr in ti.static(range(9)):
+        for j in range(B[rr], E[rr]):
+            pj = f3[POS, j]
+            dx, dy, dz = X - pj[0], Y - pj[1], Z - pj[2]
+            r2 = dx * dx + dy * dy + dz * dz
+            near = r2[0] < k.h2
+            for l in ti.static(range(1, LANES)):
+                near = near or r2[l] < k.h2
+            if near:
+                mj = f1[MASS, j]
+                vj = vec3(0.0)
+                if ti.static(viscous or divergence):
+                    vj = f3[VEL, j]
+                for l in ti.static(range(LANES)):
+                    if r2[l] < k.h2:
+                        r = ti.sqrt(r2[l])
+                        w, dwr = cubic_w_dw(r, cw)
+                        rho[l] += mj * w
+                        if base + l != j:
+                            d = vec3(dx[l], dy[l], dz[l])
+                            gv = (mj * dwr) * d
+                            Sx[l] += gv[0]
+                            Sy[l] += gv[1]
+                            Sz[l] += gv[2]
+                            Q[l] += mj * dwr * dwr * r2[l]
+                            if ti.static(viscous or divergence):
+                                vij = vj - vec3(VX[l], VY[l], VZ[l])
+                                if ti.static(viscous):
+                                    c1 = mj * k.visc_lap * (k.h - r)
+                                    avx[l] += c1 * vij[0]
+                                    avy[l] += c1 * vij[1]
+                                    avz[l] += c1 * vij[2]
+                                    c2 = mj * w
+                                    axx[l] += c2 * vij[0]
+                                    axy[l] += c2 * vij[1]
+                                    axz[l] += c2 * vij[2]
+                                if ti.static(divergence):
+                                    dv[l] -= gv.dot(vij)
+                            c = cnt[l]
+                            if c < cap:
+                                nbr[base + l, c] = j
+                                gw[base + l, c] = gv
+                            cnt[l] = c + 1
+    for l in ti.static(range(LANES)):
+        if base + l < last:
+            Q[l] *= f1[MASS, base + l]
+    return rho, Sx, Sy, Sz, Q, cnt, avx, avy, avz, axx, axy, axz, dv
 
 
 @ti.func
