@@ -112,7 +112,7 @@ def time_steps(st, steps: int, warmup: int = 5) -> float:
     """Seconds per substep, timed over ``steps`` after ``warmup`` (compilation)."""
     import taichi as ti
     for _ in range(warmup):
-        st.substep(st.stable_dt() if not st._dirty else 1e-4)
+        st.substep(st.stable_dt() if not st.dirty else 1e-4)
     ti.sync()
     t = time.perf_counter()
     for _ in range(steps):
@@ -636,7 +636,7 @@ def _pbf_fixed_frame(args) -> list[dict]:
             for _ in range(frames):
                 st.step(1.0 / 30.0)
                 its.append(fl.solver_stats().get("iterations", 0))
-                if sk._boundaries:
+                if sk.stage.boundaries() is not None:
                     leaked = max(leaked, sk.boundaries().leaked(f.positions, 0.5 * (f.get("mass").mean()
                                                                                     / fl.rest_density) ** (1 / 3)))
                 comps.append(_compression(f, fl.rest_density)[0])
@@ -644,7 +644,7 @@ def _pbf_fixed_frame(args) -> list[dict]:
             status = f"blew up: {str(e)[:60]}"
         sec = time.perf_counter() - t
         rows.append({"scene": sketch, "dt": round(1 / 30, 5), "frames": frames, "agents": f.n, "status": status,
-                     "leaked": int(leaked) if sk._boundaries else None, "iterations": float(np.mean(its or [0])),
+                     "leaked": int(leaked) if sk.stage.boundaries() is not None else None, "iterations": float(np.mean(its or [0])),
                      "mean_compression": float(np.mean(comps or [0])), "ms_per_frame": 1e3 * sec / frames})
     print(_table([{"PBF at dt = 1/30 s": r["scene"], "agents": f"{r['agents']:,}", "frames": r["frames"],
                    "status": r["status"], "leaked": "-" if r["leaked"] is None else r["leaked"],

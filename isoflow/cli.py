@@ -351,7 +351,7 @@ def _print_params(sketch) -> None:
     from . import presets as pr
     for phase in ("before", "after"):
         for key, (owner, name, p) in sorted(pr.targets(sketch, phase).items()):
-            val = owner._values[name]
+            val = owner.raw(name)
             print(f"{key:36s} = {_fmt(val):18s} {p.describe():34s} {p.doc}")
     for s in sketch.stage.swarms.values():      # what the fluid solvers report each substep
         for b in s.behaviors:

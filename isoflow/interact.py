@@ -120,6 +120,10 @@ class Mouse:
                              f"{type(behavior).__name__}")
         self._drives.append((behavior, param, when))
 
+    def drives(self) -> list[tuple[Any, str, str]]:
+        """The ``(behavior, param, when)`` that :meth:`drive` set up, in order."""
+        return list(self._drives)
+
     def __repr__(self) -> str:
         w = None if self.world is None else tuple(round(float(c), 4) for c in self.world)
         return f"Mouse(x={self.x:.1f}, y={self.y:.1f}, buttons={sorted(self.buttons)}, world={w})"

@@ -166,7 +166,7 @@ class LiveSession:
 
     @staticmethod
     def _getter(owner, name):
-        return lambda: owner._values[name]
+        return lambda: owner.raw(name)
 
     def _setter(self, key, owner, name, p, sketch_param: bool):
         def set_value(value):
@@ -211,7 +211,7 @@ class LiveSession:
         owner, name, p, sketch_param = _target
         if owner is not sk and sketch_param:
             return "same"     # a control of a sketch replaced meanwhile
-        old = owner._values[name]
+        old = owner.raw(name)
         if _same(p, old, value):
             return "same"
         value = p.validate(value, key)
@@ -232,7 +232,7 @@ class LiveSession:
     # -- building ------------------------------------------------------------------------
     def _build(self, cls=None, keep_camera_except=frozenset()) -> None:
         r = self.runner
-        cam = dict(r.sketch.camera._values)
+        cam = r.sketch.camera.param_values()
         sk = r.build(cls or r.sketch_class)
         for name, v in cam.items():
             if f"camera.{name}" not in keep_camera_except:
@@ -400,14 +400,14 @@ class LiveSession:
         size = getattr(self.window, "size", None) or (getattr(self.window, "width", None),
                                                        getattr(self.window, "height", None))
         w, h = size if all(size) else sk.render.size
-        drives = [(b, n, tuple(b._values[n])) for b, n, _ in sk.mouse._drives]
+        drives = [(b, n, tuple(b.raw(n))) for b, n, _ in sk.mouse.drives()]
         try:
             called = dispatch(sk, frame, self.window.camera, int(w), int(h))
         except Exception as e:
             self._fail("a mouse or key callback failed",
                        _sketch_failure(e, self.runner.sketch_path, "the callback"))
             return
-        if called or any(tuple(b._values[n]) != v for b, n, v in drives):
+        if called or any(tuple(b.raw(n)) != v for b, n, v in drives):
             self.dirty = True
 
     def run(self) -> None:

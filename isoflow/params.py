@@ -308,6 +308,15 @@ class Parametrized:
     def _get_param(self, name: str) -> Any:
         return self._values[name]
 
+    def raw(self, name: str) -> Any:
+        """The stored value of parameter ``name``: validated, plain (never the linking wrapper
+        that a sketch's attribute read gives), what presets save and sliders show."""
+        try:
+            return self._values[name]
+        except KeyError:
+            raise ParamError(f"unknown parameter {self._key(name)!r} of {type(self).__name__}; "
+                             f"{did_you_mean(name, self.params())}") from None
+
     def set_param(self, name: str, value: Any) -> None:
         decl = self.params()
         if name not in decl:

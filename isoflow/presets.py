@@ -294,7 +294,7 @@ def current_values(sketch) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for phase in ("before", "after"):
         for key, (owner, name, p) in targets(sketch, phase).items():
-            out[key] = owner._values[name]
+            out[key] = owner.raw(name)
     return out
 
 
@@ -312,17 +312,17 @@ def snapshot(sketch, sketch_ref: str, description: str = "", baseline: dict | No
     if description:
         data["description"] = description
     for name, p in type(sketch).params().items():
-        data[name] = _toml_value(sketch._values[name])
+        data[name] = _toml_value(sketch.raw(name))
     linked = set()
     for sname in type(sketch).params():
         for beh, pname in sketch.linked(sname):
-            if beh._values.get(pname) == sketch._values[sname]:
+            if beh.raw(pname) == sketch.raw(sname):
                 linked.add((id(beh), pname))
     same_shader = baseline is not None and baseline.get("render.shader") == sketch.render.shader
     for key, (owner, name, p) in sorted(targets(sketch, "after").items()):
         if (id(owner), name) in linked:
             continue
-        v = owner._values[name]
+        v = owner.raw(name)
         if baseline is not None and key in baseline and (same_shader or not key.startswith("shader.")):
             ref = baseline[key]
         else:

@@ -275,7 +275,7 @@ class Runner:
             # placeholders 1000 and 0): the forces pass the first step runs anyway. The stage
             # stays marked for that pass, so the simulation is the same as without this.
             sk.stage.prime()
-            sk.stage._dirty = True
+            sk.stage.mark_dirty()
         sk.frame = k
         sk.drawlist.clear()
         self.poll_inputs()

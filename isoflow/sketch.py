@@ -66,7 +66,6 @@ class Sketch(Parametrized):
         self.camera = Camera()
         self.drawlist = DrawList()
         self.frame = 0
-        self._boundaries: list = []
         self._shader_values: dict = {}
         self.directory = None   # the sketch file's folder (its own shaders/ are found there)
         from .io import SketchOsc
@@ -127,19 +126,22 @@ class Sketch(Parametrized):
 
     def container(self, shape):
         """Keep fluid inside ``shape`` (drawn with the particles unless ``draw=False`` later)."""
-        self._boundaries.append(("container", shape))
+        self.stage.add_boundary("container", shape)
         return shape
 
     def collider(self, shape):
         """Keep fluid outside ``shape``."""
-        self._boundaries.append(("collider", shape))
+        self.stage.add_boundary("collider", shape)
         return shape
 
     def boundaries(self):
-        """The containers and colliders as one :class:`Boundaries` (signed distance field)."""
-        from .behaviors.boundary.geometry import Boundaries
-        return Boundaries(containers=[s for k, s in self._boundaries if k == "container"],
-                          colliders=[s for k, s in self._boundaries if k == "collider"])
+        """The containers and colliders as one :class:`Boundaries` (signed distance field; empty
+        without any). They are registered on the stage (:meth:`Stage.boundaries`)."""
+        b = self.stage.boundaries()
+        if b is None:
+            from .behaviors.boundary.geometry import Boundaries
+            b = Boundaries()
+        return b
 
     # -- drawing (draw) -------------------------------------------------------
     def background(self, *color) -> None:
@@ -177,7 +179,7 @@ class Sketch(Parametrized):
 
     def draw_boundaries(self, color=(0.75, 0.8, 0.9), mode: str = "transparent", alpha: float = 0.25):
         """Draw every container and collider as a mesh."""
-        for _, shape in self._boundaries:
+        for _, shape in self.stage.boundary_shapes():
             v, f = shape.render_mesh()
             self.mesh(v, f, color, mode, alpha)
 

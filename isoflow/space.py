@@ -405,7 +405,7 @@ class _Binning:
     """Per-swarm arrays of a space."""
 
     def __init__(self, swarm: "Swarm", max_cells: int):
-        cap = swarm.capacity
+        cap = self.capacity = swarm.capacity
         self.cell_of = ti.ndarray(ti.i32, cap)
         self.rank = ti.ndarray(ti.i32, cap)
         self.cell_start = ti.ndarray(ti.i32, max_cells + 2)
@@ -476,8 +476,17 @@ class GridSpace:
             del self.bins[swarm.name]
             swarm.space = None
 
-    def _realloc_swarm(self, swarm: "Swarm") -> None:
-        self.bins[swarm.name] = _Binning(swarm, self.max_cells)
+    def set_cell_size(self, cell_size: float) -> None:
+        """Fix the cell edge (instead of the largest radius the behaviors ask for)."""
+        self.cell_size = float(cell_size)
+        self._explicit_cell = True
+
+    def _binning(self, swarm: "Swarm") -> _Binning:
+        """The swarm's binning arrays, made anew when it grew (:meth:`Swarm.grow`)."""
+        b = self.bins[swarm.name]
+        if b.capacity != swarm.capacity:
+            b = self.bins[swarm.name] = _Binning(swarm, self.max_cells)
+        return b
 
     def need(self, key: str, radius: float | None) -> None:
         """Record that a behavior (``key``) searches neighbours within ``radius``."""
@@ -521,7 +530,7 @@ class GridSpace:
             self._grid_key = None
             grid_changed = True
         for s in self.swarms:
-            b = self.bins[s.name]
+            b = self._binning(s)
             if s.static and not grid_changed and b.version == s.version and b.grid_key == self._grid_key:
                 continue
             self._sort(s, b)
@@ -530,7 +539,7 @@ class GridSpace:
 
     def bin_swarm(self, swarm: "Swarm") -> None:
         """Bin one swarm on the current grid (swarms made mid-step: mirror particles)."""
-        self._sort(swarm, self.bins[swarm.name])
+        self._sort(swarm, self._binning(swarm))
 
     def _sort(self, s: "Swarm", b: _Binning) -> None:
         if self.serial and backend.serial(s.n):
@@ -544,12 +553,10 @@ class GridSpace:
                                         b.block_sum)
             _reorder(s.f3, s.f1, s.i1, s.f3b, s.f1b, s.i1b, s.n, self.grid, b.cell_of, b.rank, b.cell_start,
                      backend.serial(s.n))
-        s.f3, s.f3b = s.f3b, s.f3
-        s.f1, s.f1b = s.f1b, s.f1
-        s.i1, s.i1b = s.i1b, s.i1
+        s.swap_buffers()
         if not self.serial:
             _sort_cells_by_id(s.i1, s.f3, s.f1, b.cell_start, self.grid)
-        s.n = int(alive)
+        s.resize(int(alive))
 
     def grid_info(self) -> dict:
         g = self.grid.to_numpy()

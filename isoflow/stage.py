@@ -63,6 +63,8 @@ class Stage:
         self.last_dt = 0.0
         self._dirty = True
         self.sketch = None         # the Sketch owning this stage, if any
+        self._boundaries: list[tuple[str, Any]] = []   # ("container" | "collider", shape)
+        self._solo: dict[str, GridSpace] = {}          # one-cell spaces of swarms in no space
         self._leftover = 0.0       # fixed steps: simulated time not yet stepped
         self._stats: dict[str, Any] = {}
         self._vmax: dict[str, float] = {}
@@ -78,8 +80,7 @@ class Stage:
             if "bounds" in kw and kw["bounds"] is not None:
                 sp.set_bounds(*kw["bounds"])
             if kw.get("cell_size"):
-                sp.cell_size = float(kw["cell_size"])
-                sp._explicit_cell = True
+                sp.set_cell_size(kw["cell_size"])
         return self.spaces[name]
 
     def swarm(self, name: str, capacity: int, *, space: str | GridSpace | None = "space", **kw) -> Swarm:
@@ -95,6 +96,49 @@ class Stage:
             sp = space if isinstance(space, GridSpace) else self.space(space)
             sp.add(s)
         return s
+
+    def remove_swarm(self, name: str) -> Swarm | None:
+        """Take swarm ``name`` off the stage and out of its space (boundary particles a behavior
+        rebuilds); returns it, or None if there is none."""
+        s = self.swarms.pop(name, None)
+        if s is None:
+            return None
+        if s.space is not None:
+            s.space.remove(s)
+        for d in (self._stats, self._vmax, self._amax, self._solo):
+            d.pop(name, None)
+        return s
+
+    def mark_dirty(self) -> None:
+        """Swarms or their behaviors changed from Python: bin and evaluate the forces again
+        before the next step (leap-frog's first kick needs them)."""
+        self._dirty = True
+
+    @property
+    def dirty(self) -> bool:
+        """Whether the next step re-primes (:meth:`mark_dirty` was called since the last one)."""
+        return self._dirty
+
+    # -- boundaries ----------------------------------------------------------
+    def add_boundary(self, kind: str, shape) -> None:
+        """Register ``shape`` as a ``"container"`` (fluid stays inside) or a ``"collider"``
+        (fluid stays outside): what boundary behaviors without a geometry of their own act on."""
+        if kind not in ("container", "collider"):
+            raise ParamError(f"boundary kind {kind!r}: expected 'container' or 'collider'")
+        self._boundaries.append((kind, shape))
+
+    def boundary_shapes(self) -> list[tuple[str, Any]]:
+        """The registered ``(kind, shape)`` pairs, in order."""
+        return list(self._boundaries)
+
+    def boundaries(self):
+        """The containers and colliders as one :class:`Boundaries` (signed distance field), or
+        None when none is registered."""
+        if not self._boundaries:
+            return None
+        from .behaviors.boundary.geometry import Boundaries
+        return Boundaries(containers=[s for k, s in self._boundaries if k == "container"],
+                          colliders=[s for k, s in self._boundaries if k == "collider"])
 
     def __getitem__(self, name: str) -> Swarm:
         if name not in self.swarms:
@@ -137,7 +181,7 @@ class Stage:
             sp.bin()
         for s in list(self.swarms.values()):
             if s.space is None and s.may_die:
-                _solo_space(s).bin()
+                self._solo_space(s).bin()
 
     def _forces(self, dt: float) -> None:
         for s in list(self.swarms.values()):
@@ -304,14 +348,13 @@ class Stage:
     def vmax(self, swarm: str) -> float:
         return self._vmax.get(swarm, 0.0)
 
-
-def _solo_space(s: Swarm) -> GridSpace:
-    """Swarms outside any space still need compaction when agents die: a one-cell grid."""
-    sp = getattr(s, "_solo", None)
-    if sp is None:
-        big = 1.0e30
-        sp = GridSpace(cell_size=1.0e31, bounds=((-big,) * 3, (big,) * 3), max_cells=1, name=f"{s.name}-solo")
-        sp.add(s)
-        s.space = None  # still "in no space" for behaviors
-        s._solo = sp
-    return sp
+    def _solo_space(self, s: Swarm) -> GridSpace:
+        """Swarms outside any space still need compaction when agents die: a one-cell grid."""
+        sp = self._solo.get(s.name)
+        if sp is None:
+            big = 1.0e30
+            sp = GridSpace(cell_size=1.0e31, bounds=((-big,) * 3, (big,) * 3), max_cells=1, name=f"{s.name}-solo")
+            sp.add(s)
+            s.space = None  # still "in no space" for behaviors
+            self._solo[s.name] = sp
+        return sp

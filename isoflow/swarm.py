@@ -25,7 +25,7 @@ end. An agent's index therefore changes between steps; its ``id`` does not
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import Any, Iterable, Protocol
 
 import numpy as np
 import taichi as ti
@@ -35,9 +35,23 @@ from .errors import IsoflowError, ParamError
 from .params import did_you_mean
 from .launch import cached
 
-if TYPE_CHECKING:
-    from .behaviors.base import Behavior
-    from .stage import Stage
+
+class Behavior(Protocol):
+    """What a swarm's stack needs of a behavior (:class:`isoflow.behaviors.base.Behavior`);
+    a protocol, so that this module imports neither behaviors nor the stage."""
+    name: str
+    enabled: bool
+
+    def attach(self, swarm: "Swarm") -> None: ...
+
+    def detach(self) -> None: ...
+
+
+class Stage(Protocol):
+    """What a swarm needs of the stage that owns it (:class:`isoflow.stage.Stage`)."""
+
+    def mark_dirty(self) -> None: ...
+
 
 vec3 = ti.math.vec3
 
@@ -210,6 +224,7 @@ class Swarm:
         self._rows = {"f3": len(F3_BUILTIN), "f1": len(F1_BUILTIN), "i1": len(I1_BUILTIN)}
         self._defaults: dict[str, Any] = {"color": self.default_color, "lifetime": math.inf,
                                           "size": 0.0}
+        self._row_defaults = None   # row_defaults() cache
         self._alloc()
         self.behaviors = BehaviorStack(self)
         self.space = None            # the GridSpace binning this swarm (set by the space)
@@ -241,14 +256,73 @@ class Swarm:
                 out = np.zeros(new.shape + ((3,) if arr.ndim == 3 else ()), arr.dtype)
                 out[: arr.shape[0], : self.n] = arr[:, : self.n]
                 new.from_numpy(out)
-        for sp in (self.space, getattr(self, "_solo", None)):
-            if sp is not None:
-                sp._realloc_swarm(self)
+        # a space notices a new capacity itself (GridSpace re-allocates its binning arrays)
 
     def grow(self, capacity: int) -> None:
         """Re-allocate for a larger capacity, keeping the agents."""
         if capacity > self.capacity:
             self._realloc(capacity=int(capacity))
+
+    def swap_buffers(self) -> None:
+        """Make the second buffers (``f3b``, ``f1b``, ``i1b``), where a reorder wrote the agents,
+        the current ones (:class:`~isoflow.space.GridSpace` sorting; nothing is copied)."""
+        self.f3, self.f3b = self.f3b, self.f3
+        self.f1, self.f1b = self.f1b, self.f1
+        self.i1, self.i1b = self.i1b, self.i1
+
+    def resize(self, n: int) -> None:
+        """Set the number of alive agents to ``n`` (0 .. capacity): agents ``0 .. n-1`` are those
+        a kernel wrote or keeps (a sort dropping the dead, mirror particles made each step).
+        Writes no values and does not :meth:`touch`."""
+        n = int(n)
+        if not 0 <= n <= self.capacity:
+            raise IsoflowError(f"swarm {self.name!r}: {n} agents do not fit its capacity {self.capacity}")
+        self.n = n
+
+    @property
+    def next_id(self) -> int:
+        """The id the next new agent gets (ids count up in creation order)."""
+        return self._next_id
+
+    def append(self, count: int, *, ids: int | None = None) -> slice:
+        """Count the ``count`` agents that a kernel wrote in place at indices ``[n, n + count)``
+        (every row, ids from :attr:`next_id` on) as alive, and use up ``ids`` ids (default
+        ``count``; more where the kernel also gave new ids to agents it overwrote in place: an
+        emitter recycling at capacity). Returns their slice. Does not :meth:`touch` (the agents
+        are binned with the rest at the next step); :meth:`add_points` adds agents from Python."""
+        count = int(count)
+        ids = count if ids is None else int(ids)
+        if count < 0 or ids < count:
+            raise IsoflowError(f"swarm {self.name!r}: append({count}, ids={ids}) needs 0 <= count <= ids")
+        start = self._reserve(count)
+        self.n = start + count
+        self._next_id += ids
+        return slice(start, self.n)
+
+    def row_defaults(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per row of ``f3`` (rows, 3), ``f1`` (rows,) and ``i1`` (rows,): the declared default of
+        every parameter added with :meth:`add_param` (built-in rows 0: whoever adds agents computes
+        those). What a kernel writing new agents gives the rows it knows nothing of. The same
+        read-only arrays are returned until a parameter is added."""
+        if self._row_defaults is None:
+            d3 = np.zeros((self._rows["f3"], 3), np.float32)
+            d1 = np.zeros(self._rows["f1"], np.float32)
+            di = np.zeros(self._rows["i1"], np.int32)
+            builtin = F3_BUILTIN + F1_BUILTIN + I1_BUILTIN
+            for name, a in self.attrs.items():
+                if name in builtin:
+                    continue
+                val = self._defaults.get(name, 0.0)
+                if a.group == "f3":
+                    d3[a.row] = np.broadcast_to(np.asarray(val, np.float32), (3,))
+                elif a.group == "f1":
+                    d1[a.row:a.row + a.dim] = np.broadcast_to(np.asarray(val, np.float32), (a.dim,))
+                else:
+                    di[a.row:a.row + a.dim] = np.broadcast_to(np.asarray(val, np.int32), (a.dim,))
+            for arr in (d3, d1, di):
+                arr.flags.writeable = False
+            self._row_defaults = (d3, d1, di)
+        return self._row_defaults
 
     def add_param(self, name: str, dim: int = 1, default: Any = 0.0, dtype: str = "float") -> Attr:
         """Declare a per-agent parameter ``name`` of dimension ``dim`` (ISO's labelled vector).
@@ -274,6 +348,7 @@ class Swarm:
         self.attrs[name] = attr
         self._realloc(rows={group: self._rows[group] + rows})
         self._defaults[name] = default
+        self._row_defaults = None
         if self.n:
             self._fill(name, 0, self.n, default)
         return attr
@@ -480,7 +555,7 @@ class Swarm:
         """Mark the swarm changed from Python (re-bin, re-prime accelerations)."""
         self.version += 1
         if self.stage is not None:
-            self.stage._dirty = True
+            self.stage.mark_dirty()
 
     def median_mass(self) -> float:
         """The median agent mass (cached until agents are added or changed from Python)."""

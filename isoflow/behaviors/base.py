@@ -76,7 +76,7 @@ class Behavior(Parametrized):
                              f"add them with swarm.add_param(...)")
         self.on_attach()
         if swarm.stage is not None:
-            swarm.stage._dirty = True
+            swarm.stage.mark_dirty()
 
     def detach(self) -> None:
         if self.swarm is not None and self.swarm.space is not None:

@@ -19,7 +19,7 @@
   parameters the sketch added get their declared defaults.
 
 All of it is one kernel launch writing the new agents straight into the swarm's
-arrays at ``[n, n + k)`` with ids from ``swarm._next_id``; random numbers are a
+arrays at ``[n, n + k)`` with ids from ``swarm.next_id`` (then :meth:`Swarm.append` counts them); random numbers are a
 hash of the new agent's id (:mod:`isoflow.rng`), so emission is reproducible.
 The emitter does not call ``swarm.touch()``: the stage's dynamic swarms are
 re-binned every step anyway and touching would re-prime every force (a second
@@ -247,23 +247,12 @@ class Emitter(Behavior):
 
     # -- per-step set-up -----------------------------------------------------------
     def _row_defaults(self):
-        s = self.swarm
-        key = (tuple(sorted(s._rows.items())), tuple(sorted((k, repr(v)) for k, v in s._defaults.items())))
-        if key == self._defaults_key:
+        """The swarm's :meth:`~isoflow.swarm.Swarm.row_defaults` on the device (uploaded again
+        when the swarm gives new ones: a parameter was added)."""
+        d = self.swarm.row_defaults()
+        if d is self._defaults_key:
             return self._d
-        d3 = np.zeros((s._rows["f3"], 3), np.float32)
-        d1 = np.zeros(s._rows["f1"], np.float32)
-        di = np.zeros(s._rows["i1"], np.int32)
-        for name, a in s.attrs.items():
-            if name in ("pos", "vel", "acc", "color", "mass", "density", "pressure", "size", "age", "lifetime", "id"):
-                continue
-            val = s._defaults.get(name, 0.0)
-            if a.group == "f3":
-                d3[a.row] = np.broadcast_to(np.asarray(val, np.float32), (3,))
-            elif a.group == "f1":
-                d1[a.row:a.row + a.dim] = np.broadcast_to(np.asarray(val, np.float32), (a.dim,))
-            else:
-                di[a.row:a.row + a.dim] = np.broadcast_to(np.asarray(val, np.int32), (a.dim,))
+        d3, d1, di = d
         nd3 = ti.Vector.ndarray(3, ti.f32, len(d3))
         nd3.from_numpy(d3)
         nd1 = ti.ndarray(ti.f32, len(d1))
@@ -271,7 +260,7 @@ class Emitter(Behavior):
         ndi = ti.ndarray(ti.i32, len(di))
         ndi.from_numpy(di)
         self._d = (nd3, nd1, ndi)
-        self._defaults_key = key
+        self._defaults_key = d
         return self._d
 
     def _disc_points(self):
@@ -352,7 +341,7 @@ class Emitter(Behavior):
         d3, d1, di = self._row_defaults()
         disc, _ = self._disc_points()
         seed = rng.seed_of(self.seed)
-        first_id = s._next_id
+        first_id = s.next_id
         # agent q is born t_first + q t_per after the step start (lattice: per layer) and is
         # placed at nozzle - v * t_birth: the step's drift brings it to where it should be
         app = min(k, free)
@@ -363,8 +352,7 @@ class Emitter(Behavior):
         placed = 0
         if m > 0:
             placed = self._recycle(m, app, first_id, d3, d1, di, disc, seed, t_first, t_per, per_layer)
-        s.n += app
-        s._next_id += app + placed
+        s.append(app, ids=app + placed)
         if self.lifetime > 0 and s.n > 0:
             s.may_die = True
         _no_compaction_when_empty(s)

@@ -86,9 +86,9 @@ def apply_value(runner, key: str, value: Any, source: str, *, text: bool = False
             return rebuild(key, v) != "same"
         except ParamError as e:
             raise PresetError(f"{source}: {e}") from None
-    old = owner._values[name]
+    old = owner.raw(name)
     pr.set_value(sk, key, value, source, text=text)
-    new = owner._values[name]
+    new = owner.raw(name)
     runner.live[key] = new        # survives a rebuild in the live window; saved by `P`
     return new != old
 

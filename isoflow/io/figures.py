@@ -88,7 +88,7 @@ class SwarmFigures:
         self._touching = np.zeros(0, np.int64)
         self._out = None
         self._center = (0.0, 0.0, 0.0)
-        self._ids = swarm._next_id
+        self._ids = swarm.next_id
 
     def _buffer(self, nblk: int):
         if self._out is None or self._out.shape[0] < nblk:
@@ -100,8 +100,8 @@ class SwarmFigures:
         s = self.swarm
         n = s.n
         res: dict[str, tuple] = {}
-        births = s._next_id - self._ids
-        self._ids = s._next_id
+        births = s.next_id - self._ids
+        self._ids = s.next_id
         need_sums = any(f not in ("count", "births", "contacts") + SAMPLED for f in names)
         if need_sums and n > 0:
             nblk = (n + REDUCE_BLOCK - 1) // REDUCE_BLOCK

@@ -126,7 +126,7 @@ class MidiIn(Adapter):
         key, self._learn = self._learn, None
         from ..render.window import _soft_range
         owner, name, p = pr.target(runner.sketch, key, "midi learn")
-        rng = _soft_range(p, owner._values[name]) if p.kind in ("int", "float") else None
+        rng = _soft_range(p, owner.raw(name)) if p.kind in ("int", "float") else None
         self.cc[msg.control] = (msg.channel, Mapping(key, rng, (0.0, 127.0), where="midi learn").check(runner.sketch))
         self.log(f"midi learn: CC {msg.control} (channel {msg.channel}) -> {key}")
 
@@ -188,7 +188,7 @@ class MidiOut(Adapter):
             fc = self._figs.get(sw)
             if fc is None or fc.swarm is not s:
                 sk = runner.sketch
-                fc = self._figs[sw] = SwarmFigures(s, sk.boundaries() if sk._boundaries else None)
+                fc = self._figs[sw] = SwarmFigures(s, sk.stage.boundaries())
             values[sw] = fc.compute(sorted(figs))
         for cc, (sw, fig, axis, (lo, hi), ch) in self.controls.items():
             if sw not in values:

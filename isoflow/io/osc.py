@@ -145,7 +145,7 @@ class OscOut(Adapter):
                 continue        # gone after a rebuild in the live window
             fc = self._figs.get(name)
             if fc is None or fc.swarm is not s:
-                fc = self._figs[name] = SwarmFigures(s, sk.boundaries() if sk._boundaries else None, self.contact)
+                fc = self._figs[name] = SwarmFigures(s, sk.stage.boundaries(), self.contact)
             want = self.figures if self.figures is not None else list(default_figures(s))
             if self.sample and self.figures is None:
                 want = want + list(SAMPLED)

@@ -41,8 +41,9 @@ def geometry_of(behavior):
     """The boundaries a boundary behavior acts on: its own, or the sketch's containers."""
     if behavior.geometry is not None:
         return behavior.geometry
-    sk = getattr(behavior.stage, "sketch", None)
-    if sk is not None and sk._boundaries:
-        return sk.boundaries()
+    st = behavior.stage
+    geo = st.boundaries() if st is not None else None
+    if geo is not None:
+        return geo
     raise GeometryError(f"{behavior.param_prefix}: no geometry: give {type(behavior).__name__}(container) or "
                         f"add containers to the sketch with self.container(...)")

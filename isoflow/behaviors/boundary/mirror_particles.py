@@ -188,9 +188,8 @@ class MirrorParticles(FluidBoundary):
         st, sp = self.stage, s.space
         name = f"{s.name}_{self.name}"
         if self.mirrors is not None:
-            st.swarms.pop(self.mirrors.name, None)
-            sp.remove(self.mirrors)
-        st.swarms.pop(name, None)
+            st.remove_swarm(self.mirrors.name)
+        st.remove_swarm(name)
         self.mirrors = st.swarm(name, want, space=sp, static=True)
         self.mirrors.add_param("source", 1, 0, dtype="int")
         self.mirrors.may_die = True
@@ -206,7 +205,7 @@ class MirrorParticles(FluidBoundary):
         s, m = self.swarm, self.mirrors
         per = self.per_agent
         row = m.attrs["source"].row
-        m.n = s.n * per
+        m.resize(s.n * per)     # the kernel fills every slot; empty ones are dropped below
         _make_mirrors(s.f3, s.f1, s.n, self._planes, self._nplanes, self.cutoff * fluid.smoothing,
                       m.f3, m.f1, m.i1, row, per, int(self.wall == "no_slip"), backend.serial(s.n))
         m.space.bin_swarm(m)   # drops the empty slots, sorts mirrors by cell
@@ -250,8 +249,6 @@ class MirrorParticles(FluidBoundary):
 
     def detach(self) -> None:
         if self.mirrors is not None and self.stage is not None:
-            self.stage.swarms.pop(self.mirrors.name, None)
-            if self.mirrors.space is not None:
-                self.mirrors.space.remove(self.mirrors)
+            self.stage.remove_swarm(self.mirrors.name)
             self.mirrors = None
         super().detach()

@@ -119,10 +119,8 @@ class VirtualParticles(FluidBoundary):
         st, sp = self.stage, self.swarm.space
         name = f"{self.swarm.name}_{self.name}"
         if self.particles is not None:
-            st.swarms.pop(self.particles.name, None)
-            sp.remove(self.particles)
-        if name in st.swarms:
-            st.swarms.pop(name)
+            st.remove_swarm(self.particles.name)
+        st.remove_swarm(name)
         self.particles = st.swarm(name, len(pts), space=sp, static=True, color=(0.6, 0.6, 0.65), size=0.5 * s)
         self.particles.add_points(pts, mass=m_fluid * (s / sf) ** 3)
         if sp.bounds is None:
@@ -178,8 +176,6 @@ class VirtualParticles(FluidBoundary):
 
     def detach(self) -> None:
         if self.particles is not None and self.stage is not None:
-            self.stage.swarms.pop(self.particles.name, None)
-            if self.particles.space is not None:
-                self.particles.space.remove(self.particles)
+            self.stage.remove_swarm(self.particles.name)
             self.particles = None
         super().detach()
