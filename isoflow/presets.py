@@ -270,9 +270,8 @@ def check_known_early(sketch, sources: list[Source]) -> None:
                     raise PresetError(f"{src.name}: {e}") from None
                 if key == "render.shader":
                     from .errors import RenderError
-                    from .render.shading import load_shader
                     try:
-                        load_shader(value, sketch.directory)
+                        sketch.render.shader_for(value)
                     except RenderError as e:
                         raise PresetError(f"{src.name}: render.shader: {e}") from None
 

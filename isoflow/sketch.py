@@ -74,6 +74,15 @@ class Sketch(Parametrized):
         self.mouse = Mouse()    # the live window's mouse and keys (isoflow.interact)
         self.keys = Keys()
 
+    @property
+    def directory(self):
+        """The sketch file's folder (its own ``shaders/`` are found there), or None."""
+        return self.render.shaders.sketch_dir
+
+    @directory.setter
+    def directory(self, folder) -> None:
+        self.render.shaders.sketch_dir = folder
+
     # -- parameters --------------------------------------------------------
     def _get_param(self, name: str) -> Any:
         return bind_value(self._values[name], self, name)
@@ -153,11 +162,10 @@ class Sketch(Parametrized):
     def shader_values(self, name: str | None = None):
         """The uniform values of shader ``name`` (default ``render.shader``) for this sketch:
         what presets and ``--set shader.<param>=...`` change."""
-        from .render.shading import load_shader
-        name = name or self.render.shader
-        if name not in self._shader_values:
-            self._shader_values[name] = load_shader(name, self.directory).make_values()
-        return self._shader_values[name]
+        sh = self.render.shader_for(name)
+        if sh.name not in self._shader_values:
+            self._shader_values[sh.name] = sh.make_values()
+        return self._shader_values[sh.name]
 
     def particles(self, swarm, shader: str | None = None, *, radius_scale: float = 1.0, color=None,
                   style: str | None = None, blend: str | None = None, **shader_values):
@@ -165,9 +173,9 @@ class Sketch(Parametrized):
         arguments set the shader's uniforms for this call (over the preset's ``[shader]``).
         ``style`` (spheres, liquid, surface) and ``blend`` (opaque, alpha, additive) default
         to ``render.style`` and ``render.blend``."""
-        name = shader or self.render.shader
-        values = {**self.shader_values(name).param_values(), **shader_values}
-        self.drawlist.particles(swarm, name, values, radius_scale, color, style, blend)
+        sh = self.render.shader_for(shader)      # resolved once; the draw holds the Shader
+        values = {**self.shader_values(sh.name).param_values(), **shader_values}
+        self.drawlist.particles(swarm, sh, values, radius_scale, color, style, blend)
 
     def mesh(self, vertices, faces, color=(0.8, 0.8, 0.8), mode: str = "solid", alpha: float = 0.35):
         """Draw a triangle mesh this frame (mode: solid, wireframe or transparent)."""

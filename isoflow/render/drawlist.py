@@ -45,7 +45,9 @@ class Particles:
 
     Attributes:
         swarm: the :class:`~isoflow.swarm.Swarm` (its ``f3``/``f1``/``i1`` arrays and ``n``).
-        shader: name of a shader in ``shaders/`` (None: ``render.shader``).
+        shader: a :class:`~isoflow.render.shading.Shader` (what ``Sketch.particles`` puts here,
+            resolved by the render settings) or the name of one in ``shaders/`` (None:
+            ``render.shader``; see ``RenderSettings.shader_for``).
         params: shader uniform values by name (``{"palette": "magma"}``); missing ones take
             the shader's defaults. Changing them never recompiles anything.
         radius_scale: multiplies the agents' radius (after ``render.point_scale``).
@@ -54,7 +56,7 @@ class Particles:
         blend: for spheres: ``opaque``, ``alpha`` or ``additive`` (None: ``render.blend``).
     """
     swarm: "Swarm"
-    shader: str | None = None
+    shader: Any = None
     params: dict[str, Any] = field(default_factory=dict)
     radius_scale: float = 1.0
     color: tuple[float, float, float] | None = None
@@ -161,7 +163,7 @@ class DrawList:
         self.time = float(time)
         self.items: list[Particles | Mesh | Lines] = []
 
-    def particles(self, swarm: "Swarm", shader: str | None = None, params: dict | None = None,
+    def particles(self, swarm: "Swarm", shader: Any = None, params: dict | None = None,
                   radius_scale: float = 1.0, color=None, style: str | None = None,
                   blend: str | None = None) -> Particles:
         """Draw ``swarm``'s alive agents with ``shader`` (see :class:`Particles`)."""

@@ -243,7 +243,7 @@ class ScenePresenter:
         from .drawlist import Lines, Mesh, Particles
         from .raster import colorize_kernel, Renderer
         ti = self.ti
-        if self._renderer is None:  # only for its shader cache and frame uniforms
+        if self._renderer is None:  # only for its frame and draw uniforms (and shaders named in the draw list)
             self._renderer = Renderer(8, 8, sketch_dir=self.sketch_dir)
         rr = self._renderer
         rr.frame_uniforms(camera, settings, drawlist.background)
@@ -279,7 +279,7 @@ class ScenePresenter:
                     continue
                 sh, slot = rr.particle_uniforms(k, item, settings, drawlist.time)
                 pos, col, rad = self._particle_fields(("p", k), sw.capacity)
-                colorize_kernel(sh)(sw.f3, sw.f1, sw.i1, sw.n, rr._fu.device, slot.uni.sync(), pos, col, rad)
+                colorize_kernel(sh)(sw.f3, sw.f1, sw.i1, sw.n, rr.frame_uniform_array, slot.uni.sync(), pos, col, rad)
                 sc.particles(pos, radius=float(settings.point_size), per_vertex_color=col,
                              per_vertex_radius=rad, index_count=sw.n)
             elif isinstance(item, Mesh):

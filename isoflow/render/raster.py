@@ -56,7 +56,7 @@ from .camera import Camera
 from .drawlist import DrawList, Lines, Mesh, Particles
 from .settings import RenderSettings
 from .shading import (D_ATTR, D_COLOR, D_DEFAULT_SIZE, D_RADIUS, D_REST, D_SOFT, D_TIME, D_USE_COLOR,
-                      DRAW_SLOTS, Shader, load_shader, read_uniform)
+                      DRAW_SLOTS, Shader, ShaderLibrary, read_uniform)
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -712,17 +712,18 @@ class Renderer:
         self._occ = None        # ambient occlusion per pixel, made on first use
         self._fu = Uniforms(FRAME_SLOTS)
         self._slots: dict[tuple, _Slot] = {}
-        self._shaders: dict[str, Shader] = {}
+        # names a draw list carries (scripts, tests) resolve in the renderer's folder if it has
+        # one, else the settings' (a sketch's draws carry the Shader its settings resolved)
+        self.shaders = ShaderLibrary(sketch_dir) if sketch_dir is not None else None
         self._serial_px = backend.serial(W * H)
         self.frames = 0
 
     # -- per frame ------------------------------------------------------------------
-    def shader(self, name: str) -> Shader:
-        sh = self._shaders.get(name)
-        if sh is None:
-            sh = load_shader(name, self.sketch_dir)
-            self._shaders[name] = sh
-        return sh
+    @property
+    def frame_uniform_array(self):
+        """The device array of the frame's uniforms, as :meth:`frame_uniforms` last uploaded them
+        (what the particle kernels, and the ggui-scene backend's colouring, read)."""
+        return self._fu.device
 
     def frame_uniforms(self, camera: Camera, settings: RenderSettings, background=None) -> np.ndarray:
         """Fill and upload the frame's uniform array; returns the host copy."""
@@ -892,7 +893,7 @@ class Renderer:
     def particle_uniforms(self, k: int, item: Particles, settings: RenderSettings, time: float):
         """The shader of draw item ``k`` and its slot, with the draw uniforms (radius, size,
         colour, time, rest density) and the shader's own parameters packed (host side)."""
-        sh = self.shader(item.shader or settings.shader)
+        sh = settings.shader_for(item.shader, self.shaders)
         slot = self._slot(("p", k))
         if slot.uni.host.shape[0] < sh.size:
             slot.uni = Uniforms(sh.size + 16)

@@ -112,6 +112,21 @@ class RenderSettings(Parametrized):
     crf = Param(18, min=0, max=51, doc="H.264 constant rate factor: 0 lossless, 18 visually lossless, 51 worst")
     preset = Param("medium", choices=X264_PRESETS, doc="x264 speed preset: slower = smaller file, same quality")
 
+    def __init__(self, **values):
+        from .shading import ShaderLibrary
+        super().__init__(**values)
+        #: where ``shader`` names become shaders (the sketch sets its folder: ``Sketch.directory``)
+        self.shaders = ShaderLibrary()
+
+    def shader_for(self, shader=None, library=None):
+        """The :class:`~isoflow.render.shading.Shader` a draw uses: its own (a Shader, or a name
+        resolved by ``library``, default :attr:`shaders`), else ``render.shader``. The one place a
+        draw's shader falls back to the setting."""
+        from .shading import Shader
+        if isinstance(shader, Shader):
+            return shader
+        return (library or self.shaders).get(shader or self.shader)
+
     # -- derived ----------------------------------------------------------------
     def liquid_scale(self, width: int) -> int:
         """The liquid's pixels per image pixel for an image ``width`` wide (``liquid_resolution``, 0 = auto)."""

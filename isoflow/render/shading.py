@@ -483,3 +483,36 @@ def load_shader(name: str, sketch_dir=None) -> Shader:
         sh = Shader(name, path, _import(name, path))
         _cache[key] = sh
     return sh
+
+
+class ShaderLibrary:
+    """Where shader names become shaders for one sketch: each name is looked up on
+    :func:`shader_dirs` (the sketch's folder first) and loaded once, then the same
+    :class:`Shader` is returned. The render settings hold one (``RenderSettings.shaders``);
+    the sketch's draws, the renderers, the live window and preset checks all resolve
+    through it (:meth:`RenderSettings.shader_for`), so a name is resolved once per sketch.
+    A rebuilt sketch gets a new library: an edited shader file is loaded again then."""
+
+    def __init__(self, sketch_dir=None):
+        self._dir = sketch_dir
+        self._by_name: dict[str, Shader] = {}
+
+    @property
+    def sketch_dir(self):
+        """The sketch's folder (its ``shaders/`` is searched first), or None."""
+        return self._dir
+
+    @sketch_dir.setter
+    def sketch_dir(self, folder) -> None:
+        if folder != self._dir:
+            self._dir = folder
+            self._by_name.clear()
+
+    def get(self, name: str) -> Shader:
+        """The shader called ``name`` (:class:`RenderError` naming the valid ones if none)."""
+        name = plain(name)
+        sh = self._by_name.get(name) if isinstance(name, str) else None
+        if sh is None:
+            sh = load_shader(name, self._dir)
+            self._by_name[name] = sh
+        return sh
