@@ -100,7 +100,8 @@ def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 
     params = {"smoothing": h, "stiffness": stiffness, "viscosity": 10.0, **solver_params}
     f.behave(make_solver(solver, **params), b.Gravity())
     if boundary != "none":
-        from .behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
+        from .behaviors.boundary import MirrorParticles, VirtualParticles, WallWeights
+        from .geometry import Box
         tank = Box(size=(4.0, 3.0, 1.5), center=(0.0, 1.5, 0.0))
         method = {"wall_weights": WallWeights, "virtual_particles": VirtualParticles,
                   "mirror_particles": MirrorParticles}[boundary]
@@ -336,7 +337,8 @@ def part_flock(args) -> None:
 def part_tap(args) -> None:
     """A tap running into a jar holding ~45k agents (50k capacity: the oldest are recycled)."""
     from . import Stage, behaviors as b
-    from .behaviors.boundary import Jar, WallWeights
+    from .behaviors.boundary import WallWeights
+    from .geometry import Jar
     from .behaviors.fluid import block_mass
     s_, h = 0.025, 0.05
     cap = 12_000 if args.quick else 50_000

@@ -24,8 +24,9 @@ Watch it live:  isoflow run {name}                      (sliders for every Param
 Every key:      isoflow params {name}
 """
 from isoflow import Param, Sketch, behaviors as b
-from isoflow.behaviors.boundary import Box, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Box
 
 
 class {cls}(Sketch):

@@ -137,7 +137,7 @@ class Sketch(Parametrized):
 
     def boundaries(self):
         """The containers and colliders as one :class:`Boundaries` (signed distance field)."""
-        from .behaviors.boundary.geometry import Boundaries
+        from .geometry import Boundaries
         return Boundaries(containers=[s for k, s in self._boundaries if k == "container"],
                           colliders=[s for k, s in self._boundaries if k == "collider"])
 

@@ -12,8 +12,9 @@ at 120 bpm:
     isoflow render --preset bass_pulse --audio my.mp3  # your track; the render lasts it
 """
 from isoflow import Param, Sketch, behaviors as b
-from isoflow.behaviors.boundary import Jar, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Jar
 
 
 class BassPulse(Sketch):

@@ -22,8 +22,9 @@ import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
 from isoflow.behaviors.solvers import solver, solver_param
-from isoflow.behaviors.boundary import Box, Mesh, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Box, Mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 BOWL = ROOT / "assets" / "bowl.obj"

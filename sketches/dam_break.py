@@ -31,9 +31,10 @@ virtual particles' repulsion range.
 import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
-from isoflow.behaviors.boundary import METHODS, Boundaries, Jar, VirtualParticles
+from isoflow.behaviors.boundary import METHODS, VirtualParticles
 from isoflow.behaviors.fluid import block_mass
 from isoflow.behaviors.solvers import solver, solver_param
+from isoflow.geometry import Boundaries, Jar
 
 
 class DamBreak(Sketch):

@@ -15,8 +15,9 @@ import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
 from isoflow.behaviors.solvers import solver, solver_param
-from isoflow.behaviors.boundary import Box, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Box
 
 TANK = (1.2, 0.5, 0.24)   # tank size; its floor is at y = 0, centred on x = z = 0
 

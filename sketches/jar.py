@@ -42,8 +42,9 @@ import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
 from isoflow.behaviors.solvers import solver, solver_param
-from isoflow.behaviors.boundary import METHODS, Boundaries, Jar
+from isoflow.behaviors.boundary import METHODS
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Boundaries, Jar
 
 # appendix 7.1.1
 JAR_LENGTH, JAR_HEIGHT = 6.0, 3.0

@@ -11,8 +11,8 @@ colour when they die) and ``draw()`` grows them as they age.
 import numpy as np
 
 from isoflow import Param, Sketch, behaviors as b
-from isoflow.behaviors.boundary import Cylinder
 from isoflow.behaviors.field import VectorGrid
+from isoflow.geometry import Cylinder
 
 
 class Smoke(Sketch):

@@ -7,8 +7,9 @@ particle size; ``flow`` and ``nozzle`` the count (5,000 after 10 s by default).
 """
 from isoflow import Param, Sketch, behaviors as b
 from isoflow.behaviors.solvers import solver, solver_param
-from isoflow.behaviors.boundary import Jar, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Jar
 
 
 class Tap(Sketch):

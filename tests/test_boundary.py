@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from isoflow import GeometryError, Stage, behaviors as b
-from isoflow.behaviors.boundary import METHODS, Boundaries, Box, Jar, Mesh, Sphere, WallWeights
+from isoflow.behaviors.boundary import METHODS, WallWeights
 from isoflow.behaviors.fluid import Fluid, block_mass
+from isoflow.geometry import Boundaries, Box, Jar, Mesh, Sphere
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.81

@@ -114,8 +114,8 @@ def test_sigterm_before_the_first_frame_leaves_nothing(capsys, tmp_path, dots):
 
 # 5 -------------------------------------------------------------------------------------------------
 def test_meshes_that_are_not_utf8(tmp_path):
-    from isoflow.behaviors.boundary import Mesh
     from isoflow.errors import GeometryError
+    from isoflow.geometry import Mesh
     latin = tmp_path / "latin.obj"
     latin.write_bytes(b"# caf\xe9 bowl\n" + (ROOT / "assets" / "bowl.obj").read_bytes())
     assert len(Mesh(latin).mesh.faces) > 1000

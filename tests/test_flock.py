@@ -345,7 +345,7 @@ def test_parameters_change_between_frames_without_recompiling():
 
 
 def test_avoidance_accepts_the_boundary_geometry():
-    geometry = pytest.importorskip("isoflow.behaviors.boundary.geometry")
+    geometry = pytest.importorskip("isoflow.geometry")
     box = geometry.Box(1.0, center=(0.5, 0.5, 0.5))                  # the unit box, positive inside
     rng = np.random.default_rng(4)
     x = rng.uniform(0.2, 0.8, (150, 3))

@@ -188,7 +188,8 @@ def test_passes_grouped_by_cell_equal_one_agent_at_a_time(monkeypatch, walls, ce
     the GPU layout: the same results up to float rounding."""
     import isoflow.space as space_module
     from isoflow.behaviors import Gravity
-    from isoflow.behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
+    from isoflow.behaviors.boundary import MirrorParticles, VirtualParticles, WallWeights
+    from isoflow.geometry import Box
 
     def run(by_cell, steps):
         monkeypatch.setattr(space_module, "BY_CELL", by_cell)

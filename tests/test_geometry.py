@@ -10,8 +10,8 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from isoflow.behaviors.boundary import (Boundaries, Bowl, Box, Cylinder, Jar, Mesh, Plane, SDFGrid, Sphere,
-                                        cache_dir, leaked, rotation_matrix)
+from isoflow.geometry import (Boundaries, Bowl, Box, Cylinder, Jar, Mesh, Plane, SDFGrid, Sphere, cache_dir, leaked,
+                              rotation_matrix)
 from isoflow.errors import GeometryError
 
 BOWL = Path(__file__).resolve().parents[1] / "assets" / "bowl.obj"
@@ -384,7 +384,7 @@ def test_mesh_and_boundaries_samples():
 def test_numpy_sampler_matches_the_fluid_kernel():
     """SDFGrid.sample is the host twin of the kernels' ``sdf_value`` / ``sdf_normal`` (section 6.1.1)."""
     import taichi as ti
-    from isoflow import sdf as fluid
+    from isoflow.geometry import device as fluid
 
     @ti.kernel
     def run(sdf: ti.types.ndarray(dtype=ti.f32, ndim=3), u: ti.types.ndarray(dtype=ti.f32, ndim=1),
@@ -402,3 +402,18 @@ def test_numpy_sampler_matches_the_fluid_kernel():
     run(g.phi, np.array(fluid.sdf_info_values(g.origin, g.cell, g.dims), np.float32), x, phi, nrm)
     p, n = g.sample(x.astype(np.float64))
     assert np.abs(phi - p).max() < 1e-5 and np.abs(nrm - n).max() < 1e-3
+
+
+def test_one_home_for_the_geometry_and_the_sketch_api_unchanged():
+    """Shapes live in isoflow.geometry; isoflow.behaviors.boundary hands sketches the same objects,
+    and the old module paths are gone (no shim left behind)."""
+    import isoflow
+    import isoflow.behaviors as b
+    import isoflow.behaviors.boundary as bb
+    import isoflow.geometry as geo
+    for name in ("Shape", "Box", "Jar", "Cylinder", "Sphere", "Bowl", "Plane", "Mesh", "Wall", "Boundaries",
+                 "SDFGrid", "rotation_matrix", "cache_dir", "leaked"):
+        assert getattr(bb, name) is getattr(geo, name) and name in bb.__all__ and name in geo.__all__
+    assert b.DistanceGrid is geo.DistanceGrid
+    root = Path(isoflow.__file__).parent
+    assert not (root / "sdf.py").exists() and not (root / "behaviors" / "boundary" / "geometry.py").exists()

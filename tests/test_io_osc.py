@@ -305,7 +305,7 @@ def test_a_saved_preset_keeps_the_io_tables(tmp_path):
 
 WALL_SKETCH = '''
 from isoflow import Sketch
-from isoflow.behaviors.boundary import Box
+from isoflow.geometry import Box
 
 
 class Walls(Sketch):

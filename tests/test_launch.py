@@ -84,8 +84,9 @@ def test_wrong_argument_after_caching_still_gets_taichis_error():
 STATE = """
 import hashlib, numpy as np, isoflow
 from isoflow import Stage, behaviors as b
-from isoflow.behaviors.boundary import Box, WallWeights
+from isoflow.behaviors.boundary import WallWeights
 from isoflow.behaviors.fluid import block_mass
+from isoflow.geometry import Box
 isoflow.init("cpu")
 st = Stage()
 st.space("space", bounds=((0, 0, 0), (1, 1, 0.5)))

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from isoflow import ParamError, SimulationBlowUp, Stage, behaviors as b
-from isoflow.behaviors.boundary import METHODS, Boundaries, Box, Jar
+from isoflow.behaviors.boundary import METHODS
 from isoflow.behaviors.fluid import block_mass
 from isoflow.behaviors.solvers import DFSPH, PBF, SOLVERS, solver
+from isoflow.geometry import Boundaries, Box, Jar
 
 G = 9.81
 IMPLICIT = ["dfsph", "pbf"]

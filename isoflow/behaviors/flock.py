@@ -77,7 +77,7 @@ from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .. import rng
 from .base import Behavior
-from ..sdf import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
+from ..geometry.device import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
 from .fluid import UNI
 from ..launch import cached
 

@@ -43,7 +43,7 @@ from ..params import Param
 from ..space import (LANES, GridND, cell_coord, cell_group, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
                      reach, row_range, row_span, vecL)
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
-from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
+from ..geometry.device import SDF3, sdf_info, sdf_value, sdf_value_normal
 from ..uniforms import Uniforms
 from .base import Behavior
 from .solver import FluidSolver

@@ -1,8 +1,9 @@
 """Boundaries of the fluid (seed sections 2.1.3, 4.1.3, 5.1.1, 6.1).
 
-* :mod:`.geometry`: shapes and meshes with exact signed distances, their
-  composition into the free-space field ``phi`` (positive where fluid may be),
-  its SDF grid with a disk cache, planar walls, surface samples;
+* the shapes they act on live in :mod:`isoflow.geometry` (exact signed distances,
+  the free-space field ``phi``, its SDF grid with a disk cache, planar walls,
+  surface samples); they are re-exported here, so ``from isoflow.behaviors.boundary
+  import Jar, WallWeights`` keeps working;
 * :class:`VirtualParticles`: boundary particles of type I with eq. 7's repulsion;
 * :class:`MirrorParticles`: type II mirror particles, in the same time step;
 * :class:`WallWeights`: Harada 2007 wall weight functions (eqs. 16-19);
@@ -10,9 +11,9 @@
 
 ``METHODS`` maps the names a preset uses to the three fluid methods.
 """
+from ...geometry import (Boundaries, Bowl, Box, Cylinder, Jar, Mesh, Plane, SDFGrid, Shape, Sphere, Wall, cache_dir,
+                         leaked, rotation_matrix)
 from .collide import Collide
-from .geometry import (Boundaries, Bowl, Box, Cylinder, Jar, Mesh, Plane, SDFGrid, Shape, Sphere, Wall, cache_dir,
-                       leaked, rotation_matrix)
 from .mirror_particles import MirrorParticles
 from .virtual_particles import VirtualParticles
 from .wall_weight import WallWeights

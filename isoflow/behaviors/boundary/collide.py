@@ -13,7 +13,7 @@ from ...params import Param
 from ...swarm import ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..base import Behavior
-from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
+from ...geometry.device import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import U_SDF
 from .common import as_boundaries, geometry_of
 from ...launch import cached

@@ -6,7 +6,7 @@ def as_boundaries(obj):
     """A Boundaries from a shape, a list of shapes (containers), a Boundaries, or None."""
     if obj is None:
         return None
-    from .geometry import Boundaries
+    from ...geometry import Boundaries
     if isinstance(obj, Boundaries):
         return obj
     if isinstance(obj, (list, tuple)):

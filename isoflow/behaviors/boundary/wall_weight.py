@@ -47,7 +47,7 @@ import taichi as ti
 
 from ...params import Param
 from ...swarm import ND3, POS, VEL
-from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
+from ...geometry.device import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
 from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached

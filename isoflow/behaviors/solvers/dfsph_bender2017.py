@@ -63,7 +63,7 @@ from ...launch import cached
 from ...params import Param
 from ...space import GridND, load_grid
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
-from ...sdf import SDF3
+from ...geometry.device import SDF3
 from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
                              gather_mirrors, heavy_block, serial)

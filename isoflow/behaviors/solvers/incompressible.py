@@ -66,7 +66,7 @@ from ...kernels import (coefficient_values, coeffs_from, cubic, cubic_from, cubi
                         cubic_np, cubic_values, cubic_w_dw, viscosity_lap)
 from ...launch import cached
 from ...params import Param
-from ...sdf import sdf_info, sdf_value_normal
+from ...geometry.device import sdf_info, sdf_value_normal
 from ...space import cell_coord, reach, row_span
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
 from ...uniforms import Uniforms

@@ -44,7 +44,7 @@ from ...launch import cached
 from ...params import Param
 from ...space import GridND, load_grid
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL
-from ...sdf import SDF3
+from ...geometry.device import SDF3
 from ...kernels import cubic_lattice_scale
 from ..boundary.common import fluid_spacing
 from ..fluid import U_RHO0, UNI, ZTAB

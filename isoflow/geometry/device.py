@@ -12,7 +12,7 @@ Used by the wall weight functions, Collide and the flock's avoidance.
 import numpy as np
 import taichi as ti
 
-from .errors import ParamError
+from ..errors import ParamError
 
 vec3 = ti.math.vec3
 ivec3 = ti.math.ivec3

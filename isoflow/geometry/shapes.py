@@ -75,7 +75,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import GeometryError
+from ..errors import GeometryError
 
 __all__ = [
     "Shape", "Box", "Jar", "Cylinder", "Sphere", "Bowl", "Plane", "Mesh", "Wall", "Boundaries", "SDFGrid",
