@@ -110,3 +110,87 @@ def test_a_simulation_is_bit_identical_with_the_cache_off():
         assert r.returncode == 0, r.stderr[-2000:]
         out.append(r.stdout.split()[-2:])
     assert out[0] == out[1]
+
+
+# -- a Taichi whose internals changed: the same results through Taichi's own call, one warning
+def _ours(record):
+    return [w for w in record if issubclass(w.category, RuntimeWarning) and "cached kernel launch is off" in
+            str(w.message)]
+
+
+def _same_as_taichi(fast, calls=4):
+    for call in range(calls):
+        xa, ya = arrays()
+        xb, yb = arrays()
+        ra = _axpy(xa, ya, 12, 0.5 + call, True)
+        rb = fast(xb, yb, 12, 0.5 + call, True)
+        assert ra == rb and isinstance(rb, list) and isinstance(rb[1], int)
+        np.testing.assert_array_equal(ya.to_numpy(), yb.to_numpy())
+
+
+def test_a_private_name_missing_at_bind_time_falls_back_to_taichi(monkeypatch):
+    import types
+    import warnings
+
+    from isoflow import launch
+    monkeypatch.setattr(launch, "_warned", False)
+    fast_launches = []
+    real = launch._Plan.launch
+    monkeypatch.setattr(launch._Plan, "launch", lambda self, *a: fast_launches.append(1) or real(self, *a))
+    fast = cached(_axpy)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        _same_as_taichi(fast, 3)            # the plan is made, then used: the cache is live
+        assert not _ours(record) and len(fast_launches) == 2
+        monkeypatch.setattr(launch, "_impl", types.SimpleNamespace())   # taichi.lang.impl renamed its runtime
+        _same_as_taichi(fast)               # the bound plan raises: Taichi's path, same results
+        assert len(fast_launches) == 2
+        other = cached(_into_field)         # a new kernel cannot even make its plan
+        x, _ = arrays()
+        for _ in range(3):
+            f = ti.field(ti.f32, 16)
+            other(x, f)
+            np.testing.assert_array_equal(f.to_numpy(), x.to_numpy())
+        fresh = cached(_axpy)
+        _same_as_taichi(fresh)
+    got = _ours(record)
+    assert len(got) == 1, [str(w.message) for w in got]
+    assert "_axpy: AttributeError" in str(got[0].message) and "ISOFLOW_CACHED_LAUNCH=0" in str(got[0].message)
+
+
+def test_a_launch_context_that_raises_falls_back_before_anything_ran(monkeypatch):
+    """An internal that raises while the arguments are set: nothing has run, so Taichi's own call runs
+    the kernel once (the result is not applied twice)."""
+    import warnings
+
+    from isoflow import launch
+    monkeypatch.setattr(launch, "_warned", False)
+    fast = cached(_axpy)
+    _same_as_taichi(fast, 2)
+
+    def broken(self, args):
+        raise RuntimeError("set_arg_int changed")
+    monkeypatch.setattr(launch._Plan, "bind", broken)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        _same_as_taichi(fast)
+    assert len(_ours(record)) == 1 and "RuntimeError: set_arg_int changed" in str(_ours(record)[0].message)
+
+
+def test_a_taichi_without_the_internals_gets_plain_kernels(monkeypatch):
+    """launch.py loaded where a private module cannot be imported (a Taichi patch release moved it):
+    cached() hands back the kernel itself, warning once."""
+    import importlib.util
+    import warnings
+
+    from isoflow import launch
+    monkeypatch.setitem(sys.modules, "taichi.lang._ndarray", None)   # its import raises ImportError
+    spec = importlib.util.spec_from_file_location("isoflow_launch_probe", launch.__file__)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    assert "taichi.lang._ndarray" in probe._UNAVAILABLE
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        assert probe.cached(_axpy) is _axpy and probe.cached(_into_field) is _into_field
+    assert len(_ours(record)) == 1
+    _same_as_taichi(probe.cached(_axpy))
