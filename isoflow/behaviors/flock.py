@@ -601,7 +601,7 @@ class Flock(Behavior):
         """Avoid the solids of a signed distance field (positive in free space); None removes it.
 
         ``sdf``: a :class:`DistanceGrid`, ``(phi, origin, cell)``, an ``SDFGrid``, a
-        ``Boundaries`` or a shape of :mod:`isoflow.behaviors.boundary` (sampled on a grid of
+        ``Boundaries`` or a shape of :mod:`isoflow.geometry` (sampled on a grid of
         ``cell``; see :meth:`DistanceGrid.of`).
         """
         self.sdf = None if sdf is None else DistanceGrid.of(sdf, cell=cell, bounds=bounds, margin=margin)
