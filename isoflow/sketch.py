@@ -148,7 +148,7 @@ class Sketch(Parametrized):
         without any). They are registered on the stage (:meth:`Stage.boundaries`)."""
         b = self.stage.boundaries()
         if b is None:
-            from .behaviors.boundary.geometry import Boundaries
+            from .geometry import Boundaries
             b = Boundaries()
         return b
 

@@ -136,7 +136,7 @@ class Stage:
         None when none is registered."""
         if not self._boundaries:
             return None
-        from .behaviors.boundary.geometry import Boundaries
+        from .geometry import Boundaries
         return Boundaries(containers=[s for k, s in self._boundaries if k == "container"],
                           colliders=[s for k, s in self._boundaries if k == "collider"])
 

@@ -77,7 +77,7 @@ from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .. import rng
 from .base import Behavior
-from ..sdf import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
+from ..geometry.device import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
 from .fluid import UNI
 from ..launch import cached
 
@@ -601,7 +601,7 @@ class Flock(Behavior):
         """Avoid the solids of a signed distance field (positive in free space); None removes it.
 
         ``sdf``: a :class:`DistanceGrid`, ``(phi, origin, cell)``, an ``SDFGrid``, a
-        ``Boundaries`` or a shape of :mod:`isoflow.behaviors.boundary` (sampled on a grid of
+        ``Boundaries`` or a shape of :mod:`isoflow.geometry` (sampled on a grid of
         ``cell``; see :meth:`DistanceGrid.of`).
         """
         self.sdf = None if sdf is None else DistanceGrid.of(sdf, cell=cell, bounds=bounds, margin=margin)
