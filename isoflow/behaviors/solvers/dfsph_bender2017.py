@@ -18,7 +18,8 @@ Both use the factor of eq. 9 (2017), here written with ``k_i = kappa_i / rho_i``
 
 with the predicted density ``rho*_i = rho_i + dt sum_j m_j (v_i - v_j) . grad W_ij
 + dt g_b . v_i`` (eq. 10). The walls push back with ``c`` = 1.5 times the agent's own k
-(:data:`WALL_MIRROR`: between none of the walls' own pressure and full mirroring). Both solves are Jacobi iterations over all agents at
+(:data:`~isoflow.behaviors.solvers.incompressible.WALL_MIRROR`: between none of the walls' own
+pressure and full mirroring). Both solves are Jacobi iterations over all agents at
 once, each one pass for the velocity update and one for the residual (one
 launch), until the mean compression residual over the fluid is below the
 tolerance (at least ``min_iterations``), or ``max_iterations`` are spent: then
@@ -67,7 +68,7 @@ from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...geometry.device import SDF3
 from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
-                             gather_chunk, gather_mirrors, heavy_block, serial)
+                             WALL_MIRROR, gather_chunk, gather_mirrors, heavy_block, serial)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -79,17 +80,6 @@ ROW_KAPPA_V = "dfsph_kappa_v"
 U_SURFACE = U_SOLVER
 #: the weight of the relaxed Jacobi update
 U_OMEGA = U_SOLVER + 1
-#: the share of the agent's own pressure the walls push back with: v_i -= dt c k_i g_b. With
-#: c = 1 (the walls' pressure zero, as in Akinci-style boundaries) a uniform pressure presses an
-#: agent into the wall, since the fluid side pushes with (k_i + k_j); full mirroring (c = 2,
-#: k_b = k_i) balances a uniform pressure at a lattice-consistent wall (S_fluid = -g_b). Measured
-#: (resting 1 x 0.5 x 1 m tank, spacing s = 0.05, 2 s; the dam break of ``isoflow bench --only
-#: simtime``): c = 1 rests the first layer at 0.66 s/2 from a wall-weight floor (0.78 s/2 over
-#: virtual particles), and the dam break's mean compression is 0.142%, max 3.5%, mostly in the
-#: two layers at the walls; c = 2 rests it at 1.15 s/2 and the resting tank jitters (median speed
-#: 0.07 m/s against 0.04); c = 1.5 rests it at 0.97 s/2 (0.95 s/2 over virtual particles), where
-#: the walls' tables and calibration put it, with the dam break at 0.110%, max 2.0%.
-WALL_MIRROR = 1.5
 
 
 @ti.func

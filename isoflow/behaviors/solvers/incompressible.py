@@ -87,6 +87,19 @@ U_XSPH = 48               # XSPH coefficient c
 U_SOLVER = 49             # the solver's own values from here
 U_SIZE = 64
 
+#: the share of the agent's own pressure the walls push back with (DFSPH: v_i -= dt c k_i g_b; PBF:
+#: dx_i += c lambda_i g_b / rho0). With
+#: c = 1 (the walls' pressure zero, as in Akinci-style boundaries) a uniform pressure presses an
+#: agent into the wall, since the fluid side pushes with (k_i + k_j); full mirroring (c = 2,
+#: k_b = k_i) balances a uniform pressure at a lattice-consistent wall (S_fluid = -g_b). Measured
+#: (resting 1 x 0.5 x 1 m tank, spacing s = 0.05, 2 s; the dam break of ``isoflow bench --only
+#: simtime``): c = 1 rests the first layer at 0.66 s/2 from a wall-weight floor (0.78 s/2 over
+#: virtual particles), and the dam break's mean compression is 0.142%, max 3.5%, mostly in the
+#: two layers at the walls; c = 2 rests it at 1.15 s/2 and the resting tank jitters (median speed
+#: 0.07 m/s against 0.04); c = 1.5 rests it at 0.97 s/2 (0.95 s/2 over virtual particles), where
+#: the walls' tables and calibration put it, with the dam break at 0.110%, max 2.0%.
+WALL_MIRROR = 1.5
+
 NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
 GW = ti.types.ndarray(dtype=vec3, ndim=2)
 B4 = ti.types.ndarray(dtype=vec4, ndim=1)

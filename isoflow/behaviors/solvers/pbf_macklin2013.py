@@ -48,7 +48,7 @@ from ...geometry.device import SDF3
 from ...kernels import cubic_lattice_scale
 from ..boundary.common import fluid_spacing
 from ..fluid import U_RHO0, UNI, ZTAB
-from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
+from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, V3, U_CUBIC, WALL_MIRROR, ImplicitSolver, boundary_terms, gather,
                              listed_sums, heavy_block, serial, viscosity_pass, xsph_pass)
 
 vec3 = ti.math.vec3
@@ -75,11 +75,12 @@ def _predict(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
 
 
 @ti.func
-def _lambda_of(i: ti.i32, rho: ti.f32, S: vec3, Q: ti.f32, u: ti.template(), k: ti.template(), lam: ti.template(),
-               f1: ti.template()) -> ti.f32:
+def _lambda_of(i: ti.i32, rho: ti.f32, S: vec3, Q: ti.f32, gb: vec3, u: ti.template(), k: ti.template(),
+               lam: ti.template(), f1: ti.template()) -> ti.f32:
     rho0 = u[U_RHO0]
     C = ti.max(rho / rho0 - 1.0, 0.0)
-    den = (S.dot(S) + Q) / (rho0 * rho0) + u[U_EPS] / k.h2
+    # the walls push back with WALL_MIRROR lambda_i (see _delta_pass)
+    den = (ti.max(S.dot(S + (WALL_MIRROR - 1.0) * gb), 0.0) + Q) / (rho0 * rho0) + u[U_EPS] / k.h2
     lam[i] = -C / den
     f1[DENSITY, i] = rho
     return C
@@ -116,7 +117,7 @@ def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, bui
             rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt,
                                     mi, msrc)
             bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
-            tot += _lambda_of(i, rho + rb, S + gb, Q, u, k, lam, f1)
+            tot += _lambda_of(i, rho + rb, S + gb, Q, gb, u, k, lam, f1)
         ti.atomic_add(stats[0], tot)
         ti.atomic_max(stats[1], ti.cast(most, ti.f32))
     return stats[0], stats[1]
@@ -136,7 +137,7 @@ def _delta_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, lam: F1,
         xi = f3[POS, i]
         li = lam[i]
         b = bnd[i]
-        d = li * vec3(b[0], b[1], b[2])
+        d = (WALL_MIRROR * li) * vec3(b[0], b[1], b[2])
         for t in range(ti.min(nn[i], nbr.shape[1])):
             j = nbr[i, t]
             r = xi - f3[POS, j]
