@@ -15,9 +15,10 @@ never recompiles a kernel.
 from __future__ import annotations
 
 import difflib
+import inspect
 import math
 import numbers
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal
 
 import numpy as np
 
@@ -235,6 +236,52 @@ def declared_params(cls: type) -> dict[str, Param]:
             if isinstance(value, Param):
                 out[name] = value
     return out
+
+
+def _annotation(p: Param) -> Any:
+    """The Python type a Param takes, for signatures (``Literal[...]`` for choices)."""
+    if p.choices is not None:
+        return Literal[p.choices]
+    if p.kind == "vec":
+        return tuple[(float,) * p.length]
+    return {"bool": bool, "int": int, "float": float, "str": str}[p.kind]
+
+
+def params_signature(func: Any, params: dict[str, Param]) -> inspect.Signature:
+    """``func``'s signature (an ``__init__``, ``self`` dropped) with its ``**kwargs`` replaced by
+    one keyword-only parameter per declared Param, with its default and type.
+
+    What ``help()``, ``inspect.signature`` and editors that ask the running interpreter show;
+    the call itself still goes through ``**kwargs`` and :meth:`Parametrized.set_param` (which
+    names an unknown parameter and the closest valid ones)."""
+    sig = inspect.signature(func)
+    kept = [q for q in sig.parameters.values() if q.name != "self"]
+    if not any(q.kind is inspect.Parameter.VAR_KEYWORD for q in kept):
+        return sig.replace(parameters=kept)
+    kept = [q for q in kept if q.kind is not inspect.Parameter.VAR_KEYWORD]
+    taken = {q.name for q in kept}
+    added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=p.default, annotation=_annotation(p))
+             for name, p in params.items() if name not in taken]
+    return sig.replace(parameters=kept + added)
+
+
+def params_doc(params: dict[str, Param], indent: str = "    ") -> str:
+    """A docstring section listing the declared Params: name, default, valid values, doc."""
+    if not params:
+        return ""
+    lines = ["Parameters (keyword arguments; in presets ``<swarm>.<behavior>.<name>``):", ""]
+    for name, p in params.items():
+        lines.append(f"{indent}{name} = {_fmt(p.default)}  ({p.describe()})")
+        if p.doc:
+            lines.append(f"{indent}{indent}{p.doc}")
+    return "\n".join(lines)
+
+
+def with_params_doc(doc: str | None, params: dict[str, Param]) -> str:
+    """``doc`` (a class docstring) followed by :func:`params_doc`, indented as ``doc`` is."""
+    doc = inspect.cleandoc(doc or "")
+    section = params_doc(params)
+    return f"{doc}\n\n{section}" if doc and section else doc or section
 
 
 class Bound:

@@ -26,7 +26,7 @@ import re
 from typing import TYPE_CHECKING, Any
 
 from ..errors import ParamError
-from ..params import Parametrized
+from ..params import Parametrized, params_signature, with_params_doc
 
 if TYPE_CHECKING:
     from ..stage import Stage
@@ -47,6 +47,16 @@ class Behavior(Parametrized):
     adds: dict[str, tuple[int, Any]] = {}
     #: default name in the stack (and in key paths swarm.<name>.param)
     default_name: str | None = None
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        """Give every behavior class, built in or written in a sketch, a signature and a
+        docstring section made from its declared Params (``help(b.Flock)``,
+        ``inspect.signature(b.Flock)``); the constructor still takes ``**params``."""
+        super().__init_subclass__(**kw)
+        params = cls.params()
+        cls.__signature__ = params_signature(cls.__init__, params)
+        own = cls.__dict__.get("__doc__")
+        cls.__doc__ = with_params_doc(own, params)
 
     def __init__(self, name: str | None = None, enabled: bool = True, **params: Any):
         self.name = name or self.default_name or snake(type(self).__name__)
