@@ -74,7 +74,7 @@ from ..params import Param
 from ..space import (GRID_LEN, LANES, GridND, cell_coord, cell_group, cell_rows, chunk_lanes, grouped_by_cell, load_grid,
                      reach, row_range, vecL)
 from ..swarm import ACC, COLOR, ID, IDX, ND1, ND3, NDI, POS, SIZE, VEL
-from ..uniforms import Uniforms
+from ..uniforms import Derived, UniformLayout, Uniforms
 from .. import rng
 from .base import Behavior
 from ..sdf import SDF3, DistanceGrid, sdf_direction, sdf_info, sdf_normal, sdf_value
@@ -83,20 +83,7 @@ from ..launch import cached
 
 vec3 = ti.math.vec3
 
-# -- uniform block -------------------------------------------------------------
-U_SEP_R, U_ALI_R, U_COH_R, U_W_SEP, U_W_ALI, U_W_COH = 0, 1, 2, 3, 4, 5
-U_VMAX, U_VMIN, U_FMAX, U_AGIL, U_COSFOV, U_RMAX = 6, 7, 8, 9, 10, 11
-U_SEEK = 12          # target xyz, weight
-U_FLEE = 16          # target xyz, weight, radius
-U_ARRIVE = 21        # target xyz, weight, radius
-U_WANDER = 26        # weight, distance, radius, jitter
-U_WORLD = 30         # mode, lo xyz, hi xyz, weight, margin
-U_AVOID = 39         # weight, lookahead, has sdf, hard wall
-U_LOOK = 40
-U_SIZE, U_COLOR_BY, U_C0, U_C1 = 43, 44, 45, 48
-U_CRUISE = 60       # weight, speed
-U_SDF = 52           # 8 floats (fluid.sdf_info layout)
-U_LEN = 64
+# -- uniform block: its layout ``U`` is generated from the Params after the class Flock
 
 WORLDS = ("open", "box", "wrap")
 COLOR_BY = ("none", "speed", "heading")
@@ -201,15 +188,15 @@ def _image_sums(i: ti.i32, xi: vec3, hd: vec3, see_all: ti.i32, skip_main: ti.te
 
     Branch-free: whether a candidate is a neighbour is a coin toss for the branch predictor;
     masks and an unconditional (streaming) velocity load cost less than the mispredictions."""
-    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
-    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
-    coh_r2 = u[U_COH_R] * u[U_COH_R]
-    rmax = u[U_RMAX]
-    cosf = u[U_COSFOV]
+    sep_r2 = u[U.separation_radius] * u[U.separation_radius]
+    ali_r2 = u[U.alignment_radius] * u[U.alignment_radius]
+    coh_r2 = u[U.cohesion_radius] * u[U.cohesion_radius]
+    rmax = u[U.reach]
+    cosf = u[U.cos_fov]
     cos2 = cosf * cosf
-    world = ti.cast(u[U_WORLD], ti.i32)
-    lo = _u3(u, U_WORLD + 1)
-    hi = _u3(u, U_WORLD + 4)
+    world = ti.cast(u[U.world], ti.i32)
+    lo = _u3(u, U.bounds_lo)
+    hi = _u3(u, U.bounds_hi)
     L = hi - lo
     nsh = 27 if world == 2 else 1
     sep = vec3(0.0)
@@ -268,10 +255,10 @@ def _chunk_sums(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), 
     agents of one cell at once, one lane each, over the cell's nine rows: each candidate is
     loaded once and tested against every lane. Rows 0-2 separation, 3-5 alignment, 6-8
     cohesion, 9-11 their counts; one column per lane."""
-    sep_r2 = u[U_SEP_R] * u[U_SEP_R]
-    ali_r2 = u[U_ALI_R] * u[U_ALI_R]
-    coh_r2 = u[U_COH_R] * u[U_COH_R]
-    cosf = u[U_COSFOV]
+    sep_r2 = u[U.separation_radius] * u[U.separation_radius]
+    ali_r2 = u[U.alignment_radius] * u[U.alignment_radius]
+    coh_r2 = u[U.cohesion_radius] * u[U.cohesion_radius]
+    cosf = u[U.cos_fov]
     cos2 = cosf * cosf
     X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
     HX, HY, HZ = vecL(1.0), vecL(0.0), vecL(0.0)
@@ -333,7 +320,7 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
     for i in range(n):
         # constants read per agent stay in registers (see fluid._density_pass)
         g = load_grid(grid)
-        rmax = u[U_RMAX]
+        rmax = u[U.reach]
         first, last = i, i + 1
         if ti.static(by_cell):
             if rmax > 0.0:
@@ -347,11 +334,11 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
                             a = base + l
                             if a < last:
                                 xa, va = f3[POS, a], f3[VEL, a]
-                                sp, hd, see_all = _heading(va, u[U_COSFOV])
+                                sp, hd, see_all = _heading(va, u[U.cos_fov])
                                 sep, ali, coh = vec3(S[0, l], S[1, l], S[2, l]), vec3(S[3, l], S[4, l], S[5, l]), \
                                     vec3(S[6, l], S[7, l], S[8, l])
                                 nsep, nali, ncoh = S[9, l], S[10, l], S[11, l]
-                                if u[U_WORLD] == 2.0:   # wrap: the periodic images near the faces
+                                if u[U.world] == 2.0:   # wrap: the periodic images near the faces
                                     s2, a2, c2, ns2, na2, nc2 = _image_sums(a, xa, hd, see_all, True, f3, cs,
                                                                             g, u)
                                     sep += s2
@@ -366,7 +353,7 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
                     last = i    # done
         for a in range(first, last):
             xa, va = f3[POS, a], f3[VEL, a]
-            sp, hd, see_all = _heading(va, u[U_COSFOV])
+            sp, hd, see_all = _heading(va, u[U.cos_fov])
             sep, ali, coh, nsep, nali, ncoh = _image_sums(a, xa, hd, see_all, False, f3, cs, g, u)
             _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u, sdf, wrow, seed)
 
@@ -376,71 +363,71 @@ def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3,
                  nsep: ti.f32, nali: ti.f32, ncoh: ti.f32, f3: ti.template(), i1: ti.template(),
                  u: ti.template(), sdf: ti.template(), wrow: ti.i32, seed: ti.i32):
     """Every rule's steering of agent i from its neighbour sums, added to its acc row."""
-    si = sdf_info(u, U_SDF)
-    vmax, fmax, agil = u[U_VMAX], u[U_FMAX], u[U_AGIL]
-    vmin = u[U_VMIN]
-    world = ti.cast(u[U_WORLD], ti.i32)
-    lo = _u3(u, U_WORLD + 1)
-    hi = _u3(u, U_WORLD + 4)
+    si = sdf_info(u, U.sdf)
+    vmax, fmax, agil = u[U.max_speed], u[U.max_force], u[U.agility]
+    vmin = u[U.min_speed]
+    world = ti.cast(u[U.world], ti.i32)
+    lo = _u3(u, U.bounds_lo)
+    hi = _u3(u, U.bounds_hi)
     # containment first: its urgency q fades the other rules out (priority blending)
     ac = vec3(0.0)
     urgency = 0.0
-    probe = xi + vi * u[U_LOOK]
-    margin = u[U_WORLD + 8]
+    probe = xi + vi * u[U.lookahead]
+    margin = u[U.margin]
     # urgency from the probe ahead, direction from where the agent is (a normal taken at
     # the probe turns with the heading beyond convex corners and makes agents flip-flop)
-    if world == 1 and u[U_WORLD + 7] != 0.0:
+    if world == 1 and u[U.contain] != 0.0:
         p = box_push(probe, lo, hi, margin)
         pl = p.norm()
         if pl > 0.0:
             q = ti.min(pl, 1.0)
             urgency = q
-            pn = box_push(xi, lo, hi, margin + u[U_LOOK] * sp)
+            pn = box_push(xi, lo, hi, margin + u[U.lookahead] * sp)
             nrm = p / pl
             if pn.norm() > 0.0:
                 nrm = pn.normalized()
             side = rng.unit3(i1[ID, i], 0, seed, 7)
-            ac += u[U_WORLD + 7] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
-    if u[U_AVOID + 2] != 0.0 and u[U_AVOID] != 0.0:
+            ac += u[U.contain] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+    if u[U.has_sdf] != 0.0 and u[U.avoid] != 0.0:
         phi = sdf_value(sdf, si, probe)
         if phi < margin:
             nrm = sdf_direction(sdf, si, xi, ti.max(0.5 * si.cell, 0.25 * margin))
             q = ti.min(1.0, (margin - phi) / margin)
             urgency = ti.max(urgency, q)
             side = rng.unit3(i1[ID, i], 0, seed, 7)
-            ac += u[U_AVOID] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
+            ac += u[U.avoid] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
     a = vec3(0.0)
     # separation and cohesion are forces (Reynolds 1999 repulsion, 1987 flock centring),
     # not velocity differences: they turn a flock without braking it
     gain = agil * vmax
     if nsep > 0.0:
-        a += u[U_W_SEP] * truncate((gain * u[U_SEP_R]) * sep, fmax)
+        a += u[U.separation] * truncate((gain * u[U.separation_radius]) * sep, fmax)
     if nali > 0.0:  # turn to the neighbours' mean heading, at the agent's own speed
-        a += u[U_W_ALI] * steer(toward(ali, sp), vi, agil, fmax)
+        a += u[U.alignment] * steer(toward(ali, sp), vi, agil, fmax)
     if ncoh > 0.0:
-        a += u[U_W_COH] * truncate((gain / ti.max(u[U_COH_R], 1e-9) / ncoh) * coh, fmax)
+        a += u[U.cohesion] * truncate((gain / ti.max(u[U.cohesion_radius], 1e-9) / ncoh) * coh, fmax)
     # seek, flee, arrive
-    if u[U_SEEK + 3] != 0.0:
-        a += u[U_SEEK + 3] * steer(toward(_u3(u, U_SEEK) - xi, vmax), vi, agil, fmax)
-    if u[U_FLEE + 3] != 0.0:
-        e = xi - _u3(u, U_FLEE)
-        if e.dot(e) < u[U_FLEE + 4] * u[U_FLEE + 4]:
-            a += u[U_FLEE + 3] * steer(toward(e, vmax), vi, agil, fmax)
-    if u[U_ARRIVE + 3] != 0.0:
-        e = _u3(u, U_ARRIVE) - xi
+    if u[U.seek] != 0.0:
+        a += u[U.seek] * steer(toward(_u3(u, U.seek_target) - xi, vmax), vi, agil, fmax)
+    if u[U.flee] != 0.0:
+        e = xi - _u3(u, U.flee_target)
+        if e.dot(e) < u[U.flee_radius] * u[U.flee_radius]:
+            a += u[U.flee] * steer(toward(e, vmax), vi, agil, fmax)
+    if u[U.arrive] != 0.0:
+        e = _u3(u, U.arrive_target) - xi
         dist = e.norm()
-        ramp = vmax * ti.min(1.0, dist / ti.max(u[U_ARRIVE + 4], 1e-9))
-        a += u[U_ARRIVE + 3] * steer(toward(e, ramp), vi, agil, fmax)
+        ramp = vmax * ti.min(1.0, dist / ti.max(u[U.arrive_radius], 1e-9))
+        a += u[U.arrive] * steer(toward(e, ramp), vi, agil, fmax)
     # cruise: keep flying at cruise_speed along the heading (speed control)
-    if u[U_CRUISE] != 0.0 and sp > 1e-6:
-        a += u[U_CRUISE] * truncate(agil * (u[U_CRUISE + 1] - sp) * hd, fmax)
+    if u[U.cruise] != 0.0 and sp > 1e-6:
+        a += u[U.cruise] * truncate(agil * (u[U.cruise_speed] - sp) * hd, fmax)
     # wander: toward a point on a sphere ahead (the point random-walks in after_step)
-    if u[U_WANDER] != 0.0:
+    if u[U.wander] != 0.0:
         w = f3[wrow, i]
         if w.dot(w) < 0.5:  # not started yet: a random point of the sphere
             w = rng.unit3(i1[ID, i], 0, seed, 2)
-        target = hd * u[U_WANDER + 1] + w * u[U_WANDER + 2]
-        a += u[U_WANDER] * steer(toward(target, vmax), vi, agil, fmax)
+        target = hd * u[U.wander_distance] + w * u[U.wander_radius]
+        a += u[U.wander] * steer(toward(target, vmax), vi, agil, fmax)
     a = ac + (1.0 - urgency) * a
     f3[ACC, i] += a
 
@@ -451,19 +438,19 @@ def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: 
                  seed: ti.i32, dt: ti.f32, serial: ti.template()):
     """After the integrator: speed clamp, periodic wrap, hard SDF wall, size and color, and
     the wander point's random walk on its unit sphere (a hash of id, step and seed)."""
-    si = sdf_info(u, U_SDF)
-    vmax, vmin = u[U_VMAX], u[U_VMIN]
-    world = ti.cast(u[U_WORLD], ti.i32)
-    lo = _u3(u, U_WORLD + 1)
-    hi = _u3(u, U_WORLD + 4)
+    si = sdf_info(u, U.sdf)
+    vmax, vmin = u[U.max_speed], u[U.min_speed]
+    world = ti.cast(u[U.world], ti.i32)
+    lo = _u3(u, U.bounds_lo)
+    hi = _u3(u, U.bounds_hi)
     L = hi - lo
-    hard = u[U_AVOID + 2] != 0.0 and u[U_AVOID + 3] != 0.0
-    size = u[U_SIZE]
-    cby = ti.cast(u[U_COLOR_BY], ti.i32)
-    c0 = _u3(u, U_C0)
-    c1 = _u3(u, U_C1)
-    wander = u[U_WANDER] != 0.0
-    step_len = u[U_WANDER + 3] * ti.sqrt(dt)
+    hard = u[U.has_sdf] != 0.0 and u[U.hard_wall] != 0.0
+    size = u[U.size]
+    cby = ti.cast(u[U.color_by], ti.i32)
+    c0 = _u3(u, U.color_slow)
+    c1 = _u3(u, U.color_fast)
+    wander = u[U.wander] != 0.0
+    step_len = u[U.wander_jitter] * ti.sqrt(dt)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
@@ -585,7 +572,7 @@ class Flock(Behavior):
 
     def __init__(self, name=None, enabled=True, *, sdf=None, **params):
         super().__init__(name, enabled, **params)
-        self.uniforms = Uniforms(U_LEN)
+        self.uniforms = Uniforms(U)
         self._dirty = True
         self._listeners.append(lambda _n, _v: self._mark())
         self.sdf: DistanceGrid | None = None
@@ -625,30 +612,17 @@ class Flock(Behavior):
 
     # -- uniforms ----------------------------------------------------------------
     def _write_uniforms(self) -> None:
-        u = self.uniforms
         r = self._radii()
-        u.set(U_SEP_R, [self.separation_radius, self.alignment_radius, self.cohesion_radius,
-                        self.separation, self.alignment, self.cohesion,
-                        self.max_speed, self.min_speed, self.max_force, self.agility,
-                        math.cos(math.radians(0.5 * self.fov)) if self.fov < 360.0 else -2.0,
-                        max(r) if r else 0.0])
-        u.set(U_SEEK, [*self.seek_target, self.seek])
-        u.set(U_FLEE, [*self.flee_target, self.flee, self.flee_radius])
-        u.set(U_ARRIVE, [*self.arrive_target, self.arrive, self.arrive_radius])
-        u.set(U_WANDER, [self.wander, self.wander_distance, self.wander_radius, self.wander_jitter])
         lo, hi = self.bounds_lo, self.bounds_hi
         if self.world != "open" and any(h <= l for l, h in zip(lo, hi)):
             raise ParamError(f"{self.param_prefix}: bounds_lo {lo} .. bounds_hi {hi} must have hi > lo on every axis")
         if self.world == "wrap" and r and min(h - l for l, h in zip(lo, hi)) < 2.0 * max(r):
             raise ParamError(f"{self.param_prefix}: a wrap world must be at least twice the largest neighbour "
                              f"radius ({max(r):g}) on every axis; got bounds {lo} .. {hi}")
-        u.set(U_WORLD, [WORLDS.index(self.world), *lo, *hi, self.contain, self.margin])
-        u.set(U_AVOID, [self.avoid, self.lookahead, 1.0 if self.sdf is not None else 0.0,
-                        1.0 if self.hard_wall else 0.0])
-        u.set(U_SIZE, [self.size, COLOR_BY.index(self.color_by), *self.color_slow, *self.color_fast])
-        u.set(U_CRUISE, [self.cruise, self.cruise_speed])
+        U.pack(self.uniforms, self, cos_fov=math.cos(math.radians(0.5 * self.fov)) if self.fov < 360.0 else -2.0,
+               reach=max(r) if r else 0.0, has_sdf=self.sdf is not None)
         if self.sdf is not None:
-            u.set(U_SDF, self.sdf.info())
+            U.put(self.uniforms, sdf=self.sdf.info())
         self._dirty = False
 
     def _fit_space(self, sp) -> None:
@@ -703,6 +677,23 @@ class Flock(Behavior):
         _finish_pass(s.f3, s.f1, s.i1, s.n, self.uniforms.sync(), self._sdf_array(), s.attrs["wander"].row,
                      self._step_counter(), rng.seed_of(self.seed), float(dt), backend.serial(s.n))
         self._steps += 1
+
+
+#: The flock's uniform block (see :class:`isoflow.uniforms.UniformLayout`); kernels read ``u[U.max_speed]``.
+#: ``seed`` and ``fov`` are not in it: the seed is a kernel argument, the field of view arrives as ``cos_fov``.
+U = UniformLayout(Flock, [
+    "separation_radius", "alignment_radius", "cohesion_radius", "separation", "alignment", "cohesion",
+    "max_speed", "min_speed", "max_force", "agility",
+    Derived("cos_fov", 1, "cosine of half the field of view (-2: all around)"),
+    Derived("reach", 1, "the largest radius of a rule with a weight (0: no neighbour rule)"),
+    "seek_target", "seek", "flee_target", "flee", "flee_radius", "arrive_target", "arrive", "arrive_radius",
+    "wander", "wander_distance", "wander_radius", "wander_jitter",
+    "world", "bounds_lo", "bounds_hi", "contain", "margin", "avoid", "lookahead",
+    Derived("has_sdf", 1, "1 when a distance field is set (set_sdf)"), "hard_wall",
+    "size", "color_by", "color_slow", "color_fast", "cruise", "cruise_speed",
+    Derived("sdf", 8, "signed distance grid: origin (3), cell, 1/cell, dims (3) (isoflow.sdf.sdf_info)",
+            writer="Flock.set_sdf"),
+], size=64)
 
 
 _DUMMY_GRID: dict = {}

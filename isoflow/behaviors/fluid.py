@@ -44,7 +44,7 @@ from ..space import (LANES, GridND, cell_coord, cell_group, cell_rows, chunk_lan
                      reach, row_range, row_span, vecL)
 from ..swarm import DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL, ACC
 from ..sdf import SDF3, sdf_info, sdf_value, sdf_value_normal
-from ..uniforms import Uniforms
+from ..uniforms import Derived, UniformLayout, Uniforms
 from .base import Behavior
 from .solver import FluidSolver
 from ..launch import cached
@@ -52,21 +52,7 @@ from ..launch import cached
 vec3 = ti.math.vec3
 ivec3 = ti.math.ivec3
 
-# -- the fluid's uniform block (see isoflow.uniforms) ------------------------------
-#: kernel constants of eqs. 13-15 at offset 0 (h, h2, poly6, spiky, visc, visc_lap)
-U_RHO0, U_STIFF, U_GAMMA, U_EOS, U_CLAMP, U_MU, U_GCORR = 6, 7, 8, 9, 10, 11, 12
-#: type-I boundary particles: eq. 7's D and r0, repulsion on, pressure mirrored, friction
-U_BD, U_BR0, U_BLJ, U_BMIRROR, U_BFRICTION = 16, 17, 18, 19, 20
-#: mirror particles: their drag in the implicit solvers (2 no-slip, 0 free-slip)
-U_MFRICTION = 21
-#: type-I boundary particles: the scale of their density share in the implicit solvers
-U_BSCALE = 22
-#: wall weights: table range and step, eq. 18 distance and switch, pressure term, friction
-U_WDMAX, U_WINVDD, U_WNZ, U_WPUSHD, U_WPUSH, U_WPGRAD, U_WFRICTION = 24, 25, 26, 27, 28, 29, 30
-#: signed distance grid: origin (3), cell, 1/cell, dims (3)
-U_SDF = 32
-U_SIZE = 48
-
+# -- the fluid's uniform block: its layout ``U`` is generated from the Params after the class Fluid
 FluidParams = ti.types.struct(rho0=ti.f32, stiffness=ti.f32, gamma=ti.f32, eos=ti.i32, clamp=ti.i32,
                               mu=ti.f32)
 BoundaryParams = ti.types.struct(D=ti.f32, r0=ti.f32, lj=ti.i32, mirror_pressure=ti.i32, friction=ti.f32,
@@ -89,22 +75,23 @@ ZR, ZG, ZV = 0, 1, 2
 
 @ti.func
 def fluid_params(u: ti.template()) -> FluidParams:
-    return FluidParams(rho0=u[U_RHO0], stiffness=u[U_STIFF], gamma=u[U_GAMMA],
-                       eos=ti.cast(u[U_EOS], ti.i32), clamp=ti.cast(u[U_CLAMP], ti.i32), mu=u[U_MU])
+    return FluidParams(rho0=u[U.rest_density], stiffness=u[U.stiffness], gamma=u[U.gamma],
+                       eos=ti.cast(u[U.eos], ti.i32), clamp=ti.cast(u[U.clamp_pressure], ti.i32), mu=u[U.viscosity])
 
 
 @ti.func
 def boundary_params(u: ti.template()) -> BoundaryParams:
-    return BoundaryParams(D=u[U_BD], r0=u[U_BR0], lj=ti.cast(u[U_BLJ], ti.i32),
-                          mirror_pressure=ti.cast(u[U_BMIRROR], ti.i32), friction=u[U_BFRICTION],
-                          rho0=u[U_RHO0])
+    return BoundaryParams(D=u[U.virtual_strength], r0=u[U.virtual_r0], lj=ti.cast(u[U.virtual_repulsion], ti.i32),
+                          mirror_pressure=ti.cast(u[U.virtual_mirror_pressure], ti.i32), friction=u[U.virtual_friction],
+                          rho0=u[U.rest_density])
 
 
 @ti.func
 def wall_params(u: ti.template()) -> WallParams:
-    return WallParams(dmax=u[U_WDMAX], inv_dd=u[U_WINVDD], nz=ti.cast(u[U_WNZ], ti.i32), push_d=u[U_WPUSHD],
-                      push=ti.cast(u[U_WPUSH], ti.i32), pgrad=ti.cast(u[U_WPGRAD], ti.i32),
-                      friction=u[U_WFRICTION])
+    return WallParams(dmax=u[U.wall_table_range], inv_dd=u[U.wall_table_inv_step],
+                      nz=ti.cast(u[U.wall_table_samples], ti.i32), push_d=u[U.wall_push_distance],
+                      push=ti.cast(u[U.wall_push], ti.i32), pgrad=ti.cast(u[U.wall_pressure_term], ti.i32),
+                      friction=u[U.wall_friction])
 
 
 @ti.func
@@ -300,7 +287,7 @@ def _chunk_pair_sums(base: ti.i32, last: ti.i32, nm: ti.i32, f3: ti.template(), 
 @ti.func
 def _pass_constants(grid: ti.template(), u: ti.template()):
     """The grid, kernel coefficients, fluid, distance-field and wall-weight constants."""
-    return load_grid(grid), coeffs_from(u, 0), fluid_params(u), sdf_info(u, U_SDF), wall_params(u)
+    return load_grid(grid), coeffs_from(u, U.kernel), fluid_params(u), sdf_info(u, U.sdf), wall_params(u)
 
 
 @cached
@@ -484,7 +471,7 @@ def _force_finish(i: ti.i32, xi: vec3, vi: vec3, rhoi: ti.f32, pti: ti.f32, ap: 
             if wp.pgrad:
                 ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
             av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
-    f3[ACC, i] += -u[U_GCORR] * ap + (fp.mu / rhoi) * av + extra
+    f3[ACC, i] += -u[U.gradient_factor] * ap + (fp.mu / rhoi) * av + extra
 
 
 @cached
@@ -625,7 +612,7 @@ class Fluid(FluidSolver):
         self._aux = None
         self._gkey = None
         self._gfactor = 1.0
-        self.uniforms = Uniforms(U_SIZE)
+        self.uniforms = Uniforms(U)
 
     # -- stepping ------------------------------------------------------------
     def length_scale(self):
@@ -676,10 +663,7 @@ class Fluid(FluidSolver):
         return self._gfactor
 
     def _write_uniforms(self) -> None:
-        u = self.uniforms
-        u.set(0, coefficient_values(self.smoothing))
-        u.set(U_RHO0, [self.rest_density, self.stiffness, self.gamma, 0 if self.eos == "linear" else 1,
-                       int(self.clamp_pressure), self.viscosity, self.gradient_factor()])
+        U.pack(self.uniforms, self, kernel=coefficient_values(self.smoothing), gradient_factor=self.gradient_factor())
 
     def _slots(self, boundaries: list, dt: float) -> dict:
         return boundary_slots(self, boundaries, dt)
@@ -719,6 +703,38 @@ class Fluid(FluidSolver):
         _force_pass(s.f3, s.f1, s.n, cs, sp.grid, u, serial, by_cell, nbr, nn, aux, *bp, *mp, *ww)
         for b in boundaries:
             b.after_forces(self, dt)
+
+
+#: The fluid's uniform block (see :class:`isoflow.uniforms.UniformLayout`): the Fluid's own values, then the
+#: boundary methods' (written by them in ``fluid_slots``; the implicit solvers use the same entries and put
+#: their own values after :data:`U_SIZE`). Kernels read ``u[U.rest_density]``.
+U_SIZE = 48
+U = UniformLayout(Fluid, [
+    Derived("kernel", 6, "h, h^2 and the constants of eqs. 13-15 (isoflow.kernels.coefficient_values)"),
+    "rest_density", "stiffness", "gamma", "eos", "clamp_pressure", "viscosity",
+    Derived("gradient_factor", 1, "1/C of the lattice gradient consistency (Fluid.gradient_factor)"),
+    # type-I boundary particles: eq. 7's D and r0, repulsion on, pressure mirrored, friction; their density share
+    Derived("virtual_strength", 1, "D of eq. 7", writer="VirtualParticles"),
+    Derived("virtual_r0", 1, "r0 of eq. 7", writer="VirtualParticles"),
+    Derived("virtual_repulsion", 1, "eq. 7's repulsion on (1) or off (0)", writer="VirtualParticles"),
+    Derived("virtual_mirror_pressure", 1, "the wall takes the agent's pressure (1) or none (0)",
+            writer="VirtualParticles"),
+    Derived("virtual_friction", 1, "the wall's share of the viscosity", writer="VirtualParticles"),
+    Derived("virtual_density_scale", 1, "the scale of their density share in the implicit solvers",
+            writer="VirtualParticles"),
+    # mirror particles: their drag in the implicit solvers (2 no-slip, 0 free-slip)
+    Derived("mirror_friction", 1, "2 for a no-slip wall, 0 free-slip (implicit solvers)", writer="MirrorParticles"),
+    # wall weights: table range and step, eq. 18 distance and switch, pressure term, friction
+    Derived("wall_table_range", 1, "the tables' range dmax (h)", writer="WallWeights"),
+    Derived("wall_table_inv_step", 1, "1 / the tables' step", writer="WallWeights"),
+    Derived("wall_table_samples", 1, "samples per table", writer="WallWeights"),
+    Derived("wall_push_distance", 1, "eq. 18's distance", writer="WallWeights"),
+    Derived("wall_push", 1, "eq. 18's push-back on (1) or off (0)", writer="WallWeights"),
+    Derived("wall_pressure_term", 1, "the wall's pressure term on (1) or off (0)", writer="WallWeights"),
+    Derived("wall_friction", 1, "the wall's share of the viscosity", writer="WallWeights"),
+    Derived("sdf", 8, "signed distance grid: origin (3), cell, 1/cell, dims (3) (isoflow.sdf.sdf_info)",
+            writer="WallWeights"),
+], size=U_SIZE)
 
 
 def lattice_density(spacing: float, h: float, mass: float) -> float:

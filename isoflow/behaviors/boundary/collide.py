@@ -11,10 +11,9 @@ import taichi as ti
 
 from ...params import Param
 from ...swarm import ND3, POS, VEL
-from ...uniforms import Uniforms
+from ...uniforms import Derived, UniformLayout, Uniforms
 from ..base import Behavior
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
-from ..fluid import U_SDF
 from .common import as_boundaries, geometry_of
 from ...launch import cached
 
@@ -23,7 +22,7 @@ from ...launch import cached
 @ti.kernel
 def _collide(f3: ND3, n: ti.i32, sdf: SDF3, u: ti.types.ndarray(dtype=ti.f32, ndim=1), margin: ti.f32,
              restitution: ti.f32, friction: ti.f32, serial: ti.template()):
-    si = sdf_info(u, U_SDF)
+    si = sdf_info(u, U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
@@ -57,7 +56,7 @@ class Collide(Behavior):
         self.geometry = as_boundaries(geometry)
         self._sdf = None
         self._key = None
-        self._u = Uniforms(48)
+        self._u = Uniforms(U)
 
     def _geometry(self):
         return geometry_of(self)
@@ -67,8 +66,12 @@ class Collide(Behavior):
         if self._key != self.cell:
             grid = DistanceGrid.of(self._geometry().sdf_grid(self.cell, margin=4 * self.cell))
             self._sdf = grid.device
-            self._u.set(U_SDF, grid.info())
+            U.put(self._u, sdf=grid.info())
             self._key = self.cell
         s = self.swarm
         _collide(s.f3, s.n, self._sdf, self._u.sync(), self.margin, self.restitution, self.friction,
                  backend.serial(s.n))
+
+
+#: Collide's uniform block: the distance grid's placement (its Params travel as kernel arguments)
+U = UniformLayout(Collide, [Derived("sdf", 8, "signed distance grid: origin (3), cell, 1/cell, dims (3)")], size=8)

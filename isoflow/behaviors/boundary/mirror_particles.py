@@ -38,7 +38,7 @@ import taichi as ti
 from ...errors import GeometryError
 from ...params import Param
 from ...swarm import ACC, AGE, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
-from ..fluid import U_MFRICTION, Fluid, FluidBoundary
+from ..fluid import U as FLUID_U, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached
 
@@ -218,7 +218,7 @@ class MirrorParticles(FluidBoundary):
 
     def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
         m = self.mirrors
-        fluid.uniforms.set(U_MFRICTION, 2.0 if self.wall == "no_slip" else 0.0)
+        FLUID_U.put(fluid.uniforms, mirror_friction=2.0 if self.wall == "no_slip" else 0.0)
         return {"mp": (True, m.f3, m.f1, m.space.cell_start(m)), "mp_source": (m.i1, m.attrs["source"].row)}
 
     def after_forces(self, fluid: Fluid, dt: float) -> None:

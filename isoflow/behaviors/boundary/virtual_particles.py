@@ -55,7 +55,7 @@ import numpy as np
 
 from ...errors import GeometryError
 from ...params import Param
-from ..fluid import Fluid, FluidBoundary, U_BD, U_BSCALE
+from ..fluid import U as FLUID_U, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 
@@ -138,10 +138,10 @@ class VirtualParticles(FluidBoundary):
     def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
         b = self.particles
         D = max(self.repulsion * fluid.sound_speed() ** 2, self.stage.vmax(self.swarm.name) ** 2)
-        fluid.uniforms.set(U_BD, [D, self.r0(fluid), 1,
-                                  int(self.pressure == "mirror"), self.friction])
+        FLUID_U.put(fluid.uniforms, virtual_strength=D, virtual_r0=self.r0(fluid), virtual_repulsion=1,
+                    virtual_mirror_pressure=int(self.pressure == "mirror"), virtual_friction=self.friction)
         if not fluid.explicit:
-            fluid.uniforms.set(U_BSCALE, self.density_scale(fluid))
+            FLUID_U.put(fluid.uniforms, virtual_density_scale=self.density_scale(fluid))
         return {"bp": (True, b.f3, b.f1, b.space.cell_start(b))}
 
     def density_scale(self, fluid) -> float:

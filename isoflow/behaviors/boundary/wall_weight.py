@@ -48,7 +48,7 @@ import taichi as ti
 from ...params import Param
 from ...swarm import ND3, POS, VEL
 from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
-from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
+from ..fluid import U as FLUID_U, UNI, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached
 
@@ -60,7 +60,7 @@ NZ = 64
 def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32, serial: ti.template()):
     """Eq. 18 integrated over the step: x += (d - phi) n, and the velocity into the wall, at
     most (d - phi) / dt, is taken away (never added: see the module docstring)."""
-    si = sdf_info(u, U_SDF)
+    si = sdf_info(u, FLUID_U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
@@ -192,9 +192,9 @@ class WallWeights(FluidBoundary):
         zt = self.tables(fluid)
         h, s = fluid.smoothing, self._spacing(fluid)
         u = fluid.uniforms
-        u.set(U_WDMAX, [h, (NZ - 1) / h, NZ, self.wall_distance * s, int(self.push),
-                        int(self.pressure_term), self.friction])
-        u.set(U_SDF, self.grid.info())
+        FLUID_U.put(u, wall_table_range=h, wall_table_inv_step=(NZ - 1) / h, wall_table_samples=NZ,
+                    wall_push_distance=self.wall_distance * s, wall_push=int(self.push),
+                    wall_pressure_term=int(self.pressure_term), wall_friction=self.friction, sdf=self.grid.info())
         return {"ww": (True, sdf, zt)}
 
     def after_step(self, dt: float) -> None:

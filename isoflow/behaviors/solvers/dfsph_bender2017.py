@@ -64,7 +64,7 @@ from ...params import Param
 from ...space import GridND, load_grid
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...sdf import SDF3
-from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
+from ..fluid import U as FLUID_U, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
                              gather_mirrors, heavy_block, serial)
 
@@ -89,7 +89,7 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
                  use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32):
     """:func:`_begin_pass` for agent i; returns its neighbour count."""
     g = load_grid(grid)
-    k = coeffs_from(u, 0)
+    k = coeffs_from(u, FLUID_U.kernel)
     cw = cubic_from(u, U_CUBIC)
     xi = f3[POS, i]
     rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
@@ -100,7 +100,7 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
         rho += mr
         S += mS
         Q += mQ
-        cb += mc * u[U_MFRICTION] / u[U_RHO0]
+        cb += mc * u[FLUID_U.mirror_friction] / u[FLUID_U.rest_density]
     rho += rb
     S += gb
     den = S.dot(S) + Q
@@ -112,9 +112,9 @@ def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.templat
     bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
     acc = vec3(0.0)
     if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
-        rho0 = u[U_RHO0]
+        rho0 = u[FLUID_U.rest_density]
         vi = f3[VEL, i]
-        acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
+        acc = (u[FLUID_U.viscosity] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
         w3[i] = (u[U_XSPH] / rho0) * ax
     f3[ACC, i] = acc
     return cnt
@@ -171,7 +171,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
               mirrors: ti.template()):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
     (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     vi = f3[VEL, i]
     cnt = ti.min(nn[i], nbr.shape[1])
     b = bnd[i]

@@ -71,8 +71,7 @@ from ...space import cell_coord, reach, row_span
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..boundary.common import fluid_spacing
-from ..fluid import (U_BFRICTION, U_BSCALE, U_MFRICTION, U_MU, U_RHO0, U_SDF, UNI, ZV, boundary_slots, wall_params,
-                     ztable)
+from ..fluid import U as FLUID_U, UNI, ZV, boundary_slots, wall_params, ztable
 from ..solver import FluidSolver
 
 vec3 = ti.math.vec3
@@ -131,24 +130,24 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
                    use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(),
                    msrc: ti.i32):
     """The walls' (rho_b, g_b, c_b) at ``xi`` (see the module docstring), each method one section."""
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     cw = cubic_from(u, U_CUBIC)
     rho = 0.0
     gb = vec3(0.0)
     cb = 0.0
     if ti.static(use_bp):       # virtual particles, type I
         r, gg, c = _particle_terms(i, xi, b3, b1, bcs, g, k, cw, False, mi, msrc)
-        sc = u[U_BSCALE]        # their share calibrated on a flat wall (VirtualParticles.density_scale)
+        sc = u[FLUID_U.virtual_density_scale]   # their share calibrated on a flat wall (VirtualParticles.density_scale)
         rho += sc * r
         gb += sc * gg
-        cb += c * u[U_BFRICTION] / rho0
+        cb += c * u[FLUID_U.virtual_friction] / rho0
     if ti.static(use_mp):       # mirror particles, type II, as wall particles at rest
         r, gg, c = _particle_terms(i, xi, m3, m1, mcs, g, k, cw, True, mi, msrc)
         rho += r
         gb += gg
-        cb += c * u[U_MFRICTION] / rho0
+        cb += c * u[FLUID_U.mirror_friction] / rho0
     if ti.static(use_ww):       # wall weights, Harada 2007
-        si = sdf_info(u, U_SDF)
+        si = sdf_info(u, FLUID_U.sdf)
         wp = wall_params(u)
         phi, nrm = sdf_value_normal(sdf, si, xi)
         if phi < wp.dmax:
@@ -281,7 +280,7 @@ def viscous_acc(i: ti.i32, f3: ti.template(), f1: ti.template(), k: ti.template(
         r2 = d.dot(d)
         if r2 < k.h2:
             av += (f1[MASS, j] / f1[DENSITY, j] * viscosity_lap(ti.sqrt(r2), k)) * (f3[VEL, j] - vi)
-    return (u[U_MU] / f1[DENSITY, i]) * (av - cb * vi)    # the report's eq. 11 with eq. 12
+    return (u[FLUID_U.viscosity] / f1[DENSITY, i]) * (av - cb * vi)    # the report's eq. 11 with eq. 12
 
 
 @cached
@@ -290,7 +289,7 @@ def viscosity_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, bnd: 
     """acc += :func:`viscous_acc` (eq. 11) for every agent."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cnt = ti.min(nn[i], nbr.shape[1])
         f3[ACC, i] += viscous_acc(i, f3, f1, k, u, nbr, cnt, bnd[i][3])
 
@@ -303,7 +302,7 @@ def xsph_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, ser
     momentum is kept), all from the same velocities (Jacobi)."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
         xi, vi = f3[POS, i], f3[VEL, i]
         ax = vec3(0.0)
@@ -438,8 +437,8 @@ class ImplicitSolver(FluidSolver):
 
     def _write_uniforms(self) -> None:
         u = self.uniforms
-        u.set(0, coefficient_values(self.smoothing))
-        u.set(U_RHO0, [self.rest_density, 0.0, 0.0, 0.0, 0.0, self.viscosity, 1.0])
+        FLUID_U.put(u, kernel=coefficient_values(self.smoothing), rest_density=self.rest_density,
+                    viscosity=self.viscosity, gradient_factor=1.0)
         u.set(U_XSPH, [self.xsph])
         s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
         key = (round(s, 12), round(self.smoothing, 12))

@@ -47,7 +47,7 @@ from ...swarm import NDI, ACC, AGE, DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE,
 from ...sdf import SDF3
 from ...kernels import cubic_lattice_scale
 from ..boundary.common import fluid_spacing
-from ..fluid import U_RHO0, UNI, ZTAB
+from ..fluid import U as FLUID_U, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
                              listed_sums, heavy_block, serial, viscosity_pass, xsph_pass)
 
@@ -77,7 +77,7 @@ def _predict(f3: ND3, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
 @ti.func
 def _lambda_of(i: ti.i32, rho: ti.f32, S: vec3, Q: ti.f32, u: ti.template(), k: ti.template(), lam: ti.template(),
                f1: ti.template()) -> ti.f32:
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     C = ti.max(rho / rho0 - 1.0, 0.0)
     den = (S.dot(S) + Q) / (rho0 * rho0) + u[U_EPS] / k.h2
     lam[i] = -C / den
@@ -102,7 +102,7 @@ def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, bui
         most = 0
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             g = load_grid(grid)
-            k = coeffs_from(u, 0)
+            k = coeffs_from(u, FLUID_U.kernel)
             cw = cubic_from(u, U_CUBIC)
             xi = f3[POS, i]
             rho, S, Q = 0.0, vec3(0.0), 0.0
@@ -129,9 +129,9 @@ def _delta_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, lam: F1,
     """dx_i (eqs. 12-14) for all agents, then x += dx (Jacobi: every dx from the same x)."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
-        rho0 = u[U_RHO0]
+        rho0 = u[FLUID_U.rest_density]
         sk, sn, sw = u[U_SCORR_K], u[U_SCORR_N], u[U_SCORR_W]
         xi = f3[POS, i]
         li = lam[i]
@@ -168,7 +168,7 @@ def _vorticity(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, dt
     eta = grad |omega|, a_i = eps (N x omega_i) with N = eta / |eta|; v += dt a."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
         xi, vi = f3[POS, i], f3[VEL, i]
         om = vec3(0.0)
@@ -181,7 +181,7 @@ def _vorticity(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, dt
         w[i] = om
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
         xi = f3[POS, i]
         wi = w[i]
@@ -208,7 +208,7 @@ def _finish(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz:
     ti.loop_config(serialize=serial)
     for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
         g = vec3(gx, gy, gz)
-        rho0 = u[U_RHO0]
+        rho0 = u[FLUID_U.rest_density]
         vm, am, bad = 0.0, 0.0, 0.0
         for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
             x, v = f3[POS, i], f3[VEL, i]
