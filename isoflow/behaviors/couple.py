@@ -38,15 +38,15 @@ from ..kernels import coefficient_values, coeffs_from, poly6, poly6_grad
 from ..params import Param
 from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
-from ..uniforms import Uniforms
+from ..uniforms import Derived, UniformLayout, Uniforms
 from .base import Behavior
 from ..launch import cached
 
 vec3 = ti.math.vec3
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
 
-# uniform block: kernel constants (6), then the coupling's values
-U_DRAG, U_REACT, U_NORM, U_VOL, U_STRENGTH, U_LOOK = 8, 9, 10, 11, 12, 13
+# uniform blocks: kernel constants (6), then the coupling's values; laid out from the Params after the
+# classes (CARRIED_U, AVOID_U)
 U_LEN = 16
 
 
@@ -64,8 +64,8 @@ def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: Gri
     ti.loop_config(serialize=serial)
     for i in range(na):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
-        k = coeffs_from(u, 0)
-        drag, react, norm = u[U_DRAG], u[U_REACT], u[U_NORM]
+        k = coeffs_from(u, CARRIED_U.kernel)
+        drag, react, norm = u[CARRIED_U.drag], u[CARRIED_U.reaction], u[CARRIED_U.normalize]
         xi = a3[POS, i]
         c = cell_coord(xi, g)
         R = reach(k.h, g)
@@ -104,10 +104,10 @@ def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI
     ti.loop_config(serialize=serial)
     for i in range(na):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
-        k = coeffs_from(u, 0)
-        fixed = u[U_VOL]
-        scale = -u[U_STRENGTH] * k.h
-        look = u[U_LOOK]
+        k = coeffs_from(u, AVOID_U.kernel)
+        fixed = u[AVOID_U.agent_volume]
+        scale = -u[AVOID_U.strength] * k.h
+        look = u[AVOID_U.lookahead]
         grad = vec3(0.0)
         npts = 2 if look * a3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
         for p in range(npts):
@@ -130,6 +130,8 @@ class _Coupling(Behavior):
     """Common part: the other swarm (object or name), the shared space, the smoothing length."""
 
     smoothing = Param(0.0, min=0.0, max=1e6, doc="kernel support h (0: the other swarm's fluid smoothing)")
+    #: the subclass's uniform layout (CARRIED_U, AVOID_U below)
+    layout: UniformLayout
 
     def __init__(self, other, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
@@ -169,7 +171,7 @@ class _Coupling(Behavior):
         if sp is None or o.space is not sp:
             raise ParamError(f"{self.param_prefix}: swarms {s.name!r} and {o.name!r} must share one grid space "
                              f"(create both with stage.swarm(..., space=<the same name>))")
-        self.uniforms.set(0, coefficient_values(self.h()))
+        self.layout.put(self.uniforms, kernel=coefficient_values(self.h()))
         return o, sp
 
 
@@ -193,7 +195,7 @@ class CarriedByFluid(_Coupling):
         o, sp = self._arrays()
         if not o.n:
             return
-        self.uniforms.set(U_DRAG, [self.drag, self.reaction, 1.0 if self.normalize else 0.0])
+        CARRIED_U.put(self.uniforms, drag=self.drag, reaction=self.reaction, normalize=self.normalize)
         # the reaction scatters with atomics onto the fluid: serial on the CPU keeps it reproducible
         serial = backend.on_cpu() if self.reaction > 0 else backend.serial(s.n, heavy=True)
         _carried(s.f3, s.f1, s.n, o.f3, o.f1, sp.cell_start(o), sp.grid, self.uniforms.sync(), serial)
@@ -217,5 +219,14 @@ class AvoidSwarm(_Coupling):
         o, sp = self._arrays()
         if not o.n:
             return
-        self.uniforms.set(U_VOL, [self.agent_volume, self.strength, self.lookahead])
+        AVOID_U.put(self.uniforms, agent_volume=self.agent_volume, strength=self.strength, lookahead=self.lookahead)
         _avoid(s.f3, s.n, o.f3, o.f1, sp.cell_start(o), sp.grid, self.uniforms.sync(), backend.serial(s.n, heavy=True))
+
+
+#: the couplings' uniform blocks (see :class:`isoflow.uniforms.UniformLayout`): the kernel constants of the
+#: shared smoothing length, then the Params the kernels read
+_KERNEL = Derived("kernel", 6, "h, h^2 and the constants of eqs. 13-15 (isoflow.kernels.coefficient_values)")
+CARRIED_U = CarriedByFluid.layout = UniformLayout(CarriedByFluid, [_KERNEL, "drag", "reaction", "normalize"],
+                                                  size=U_LEN)
+AVOID_U = AvoidSwarm.layout = UniformLayout(AvoidSwarm, [_KERNEL, "agent_volume", "strength", "lookahead"],
+                                            size=U_LEN)
