@@ -1,6 +1,6 @@
 """isoflow: swarms and SPH fluids as Taichi kernel passes, for sketches, presets and video.
 
-The Interactive Swarm Orchestra's concepts (seed section 1.1.1), data-parallel:
+The Interactive Swarm Orchestra's concepts (ISO report section 1.1.1), data-parallel:
 a :class:`Swarm` is a set of Taichi arrays, an agent an index into them, a
 parameter a named row, a behavior a kernel pass over the whole swarm, a space a
 grid that bins swarms for neighbour search.

@@ -1,8 +1,8 @@
-"""Time integration (seed section 3.3) and the adaptive time step (section 4.1.4).
+"""Time integration (ISO report section 3.3) and the adaptive time step (section 4.1.4).
 
 Two integrators, both one force evaluation per step:
 
-``leapfrog`` (second order, the seed's scheme written at integer times)::
+``leapfrog`` (second order, the ISO report's scheme written at integer times)::
 
     x_{n+1} = x_n + v_n dt + a_n dt^2 / 2
     v_{n+1} = v_n + (a_n + a_{n+1}) dt / 2

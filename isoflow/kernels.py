@@ -1,4 +1,4 @@
-"""SPH smoothing kernels of Müller, Charypar & Gross 2003 (seed section 3.2).
+"""SPH smoothing kernels of Müller, Charypar & Gross 2003 (ISO report section 3.2).
 
 * ``poly6``   eq. 13, for density (eq. 6) and other non-force quantities;
 * ``spiky``   eq. 14 (Desbrun 1996), its gradient for the pressure force (eq. 8);
@@ -51,7 +51,7 @@ def coeffs_from(u: ti.template(), at: ti.template()) -> Coeffs:
 
 
 def poly6_at_zero(h: float) -> float:
-    """W_poly(0, h) = 315 / (64 pi h^3): the self-density factor (seed appendix: 1.5667/h^3)."""
+    """W_poly(0, h) = 315 / (64 pi h^3): the self-density factor (ISO report appendix: 1.5667/h^3)."""
     return 315.0 / (64.0 * math.pi * h ** 3)
 
 
@@ -134,7 +134,7 @@ def viscosity_grad(r: vec3, r_len: ti.f32, k: ti.template()) -> vec3:
 
 @ti.func
 def viscosity_lap(r_len: ti.f32, k: ti.template()) -> ti.f32:
-    """laplacian W_viscosity = 45/(pi h^6) (h - r) (seed section 3.2.3)."""
+    """laplacian W_viscosity = 45/(pi h^6) (h - r) (ISO report section 3.2.3)."""
     lap = 0.0
     if r_len < k.h:
         lap = k.visc_lap * (k.h - r_len)

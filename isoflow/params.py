@@ -76,7 +76,7 @@ class Param:
             (bool, int, float, str, or a tuple of numbers for a vector).
         min, max: inclusive bounds (for vectors, per component).
         choices: the allowed values (for strings, and optionally numbers).
-        doc: one line saying what it does, with the seed's equation if any.
+        doc: one line saying what it does, with the ISO report's equation if any.
         rebuild: changing it needs the sketch's setup() to run again
             (particle counts, which boundary method, ...).
         length: for vectors given as lists, the number of components.

@@ -4,7 +4,7 @@ A preset names its sketch and sets parameter values by key path. Top-level
 keys (before any table) are the sketch's own parameters; tables hold the rest::
 
     sketch = "two_drops"            # a sketch by name (never a path: a preset runs no file)
-    description = "Standard pressure: the drops splash (seed figure 5)."
+    description = "Standard pressure: the drops splash (ISO report figure 5)."
     stiffness = 0.1013              # a sketch Param
 
     [render]                        # render.*: size, fps, length, shader, ...

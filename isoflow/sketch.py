@@ -5,7 +5,7 @@ A sketch is a Python file under ``sketches/`` with a :class:`Sketch` subclass::
     from isoflow import Sketch, Param, behaviors as b
 
     class TwoDrops(Sketch):
-        \"\"\"Two cubic drops collide (seed figure 3).\"\"\"
+        \"\"\"Two cubic drops collide (ISO report figure 3).\"\"\"
         stiffness = Param(0.1013, min=1e-5, max=10.0, doc="pressure stiffness k of eq. 9")
 
         def setup(self):

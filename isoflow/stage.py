@@ -38,7 +38,7 @@ class SimSettings(Parametrized):
 
     param_prefix = "sim"
     integrator = Param("leapfrog", choices=("leapfrog", "symplectic_euler"),
-                       doc="leapfrog: 2nd order (seed 3.3); symplectic_euler: 1st order")
+                       doc="leapfrog: 2nd order (ISO report 3.3); symplectic_euler: 1st order")
     timestep = Param("adaptive", choices=("adaptive", "fixed"),
                      doc="adaptive: substeps by CFL, sound speed and viscous bounds; fixed: sim.dt")
     dt = Param(0.01, min=1e-7, max=1.0, doc="fixed step (s); with adaptive steps, the largest allowed")

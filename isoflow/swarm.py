@@ -1,4 +1,4 @@
-"""Swarm: a collection of agents whose parameters are Taichi arrays (seed section 1.1.1).
+"""Swarm: a collection of agents whose parameters are Taichi arrays (ISO report section 1.1.1).
 
 ISO's agent is a container of parameters; here an agent is an *index* and a
 parameter is a *row* of one of three structure-of-arrays ndarrays:
@@ -372,7 +372,7 @@ class Swarm:
                   *, jitter: float = 0.0, seed: int = 0, mass=None, **attrs) -> slice:
         """Add a box lattice: corner ``origin``, edge lengths ``size`` (a number or 3),
         agents ``spacing`` apart, starting half a spacing inside the box
-        (the seed's drops: CubeLength 2, GridSpace 3 gives 6x6x6 agents).
+        (the ISO report's drops: CubeLength 2, GridSpace 3 gives 6x6x6 agents).
         """
         origin = np.asarray(origin, np.float64).reshape(3)
         size = np.broadcast_to(np.asarray(size, np.float64), (3,))

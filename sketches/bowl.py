@@ -3,7 +3,7 @@
 The collider is the repo's solid bowl mesh (``assets/bowl.obj``, see
 ``assets/make_assets.py``), scaled by 0.5 and set on the floor of a closed
 box: a cavity of radius 0.45 m whose bottom is at y = 0.025 m and rim at
-y = 0.475 m. The boundary is Harada's wall weight functions (seed section 6.1)
+y = 0.475 m. The boundary is Harada's wall weight functions (ISO report section 6.1)
 on the signed distance field of box and mesh together (the mesh's grid is
 cached on disk, so only the first run pays for it). A tap above the bowl and a
 little off its axis (:meth:`Emitter.tap`, a lattice stream at rest density)

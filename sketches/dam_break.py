@@ -6,7 +6,7 @@ open tank, fills the tank's depth, and is let go at t = 0. The front runs
 along the floor, hits the far wall 4 a on, climbs it, falls back as a
 plunging wave and sloshes until the water rests 0.4 a deep. The boundary is
 the issue-4 method picked by name (``boundary``: wall_weights,
-virtual_particles or mirror_particles; seed sections 2.1.3, 5.1.1, 6.1).
+virtual_particles or mirror_particles; ISO report sections 2.1.3, 5.1.1, 6.1).
 
 Metres and water (rest density 1000, h = 2 spacings, agents of
 ``block_mass(1000, s, h)``). ``resolution`` is the number of agents across a;
@@ -41,7 +41,7 @@ class DamBreak(Sketch):
 
     solver = solver_param("dfsph")
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
-                     doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
+                     doc="boundary method: wall_weights (ISO report 6.1), virtual_particles or mirror_particles (2.1.3)")
     resolution = Param(16, min=4, max=128, rebuild=True, doc="agents across the column's width a")
     a = Param(0.25, min=0.01, max=100.0, rebuild=True, doc="column width a (m); its height is 2a")
     tank_length = Param(5.0, min=5.0, max=20.0, rebuild=True, doc="tank length in units of a (at least 5)")

@@ -1,4 +1,4 @@
-"""The seed's two drops collide while a flock of birds circles them, swerving around the water.
+"""The ISO report's two drops collide while a flock of birds circles them, swerving around the water.
 
 The drops are those of ``two_drops`` (the appendix's 6 x 6 x 6 cubes, SPH with
 negative pressure kept so they hold together). The birds are a
@@ -19,7 +19,7 @@ CUBE, GRID_SPACE, MASS = 2.0, 3, 0.1     # the appendix's drops (see two_drops.p
 
 
 class DropsAndFlock(Sketch):
-    """The seed's two drops collide while a flock of birds circles them, swerving around the water."""
+    """The ISO report's two drops collide while a flock of birds circles them, swerving around the water."""
 
     birds = Param(3000, min=1, max=100_000, doc="number of birds")
     attraction = Param(0.6, min=-10.0, max=10.0, doc="weight of chasing the point that circles the drops")

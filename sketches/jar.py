@@ -1,27 +1,27 @@
-"""The seed's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1).
+"""The ISO report's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1).
 
-The scene of the seed's main program (appendix 7.1.1, with ``Jar = 1``): the
+The scene of the ISO report's main program (appendix 7.1.1, with ``Jar = 1``): the
 open jar of floor 6 x 6 and height 3, and the two cubic drops of CubeLength 2
 at the appendix's positions and velocities, now under gravity. The boundary is
 the issue-4 method an artist picks by name (``boundary = "wall_weights"``,
-``"virtual_particles"`` or ``"mirror_particles"``, seed sections 2.1.3, 5.1.1
+``"virtual_particles"`` or ``"mirror_particles"``, ISO report sections 2.1.3, 5.1.1
 and 6.1; presets ``jar_<method>.toml``).
 
-Axes. The seed's z is the jar's height (its drops "approach each other in
-z-direction", figure 3) and isoflow's y is up, so the seed's (x, y, z) is
+Axes. The ISO report's z is the jar's height (its drops "approach each other in
+z-direction", figure 3) and isoflow's y is up, so the ISO report's (x, y, z) is
 isoflow's (x, z, y), positions and velocities alike: drop 1 starts at
 (0.3, 3.5, 0.0), above the rim, falling at 0.2; drop 2 stands on the floor at
 (0.1, 0.0, -0.5) rising at 0.4. With the jar's corner at the appendix's
 GroundLeftCorner (0, 0, 0) drop 2 would start a quarter outside the wall
 z = 0 (its z runs from -0.5 to 1.5), so the *jar is moved* instead: corner
 (-2, 0, -2), which puts both drops near the middle of the floor
-(x -2..4, z -2..4). The drops' corners keep the seed's numbers.
+(x -2..4, z -2..4). The drops' corners keep the ISO report's numbers.
 
 Units and resolution. Metres, seconds and water (rest density 1000): the
 agents carry ``block_mass(1000, s, h)`` with h = 2 s, so a drop's lattice has
-exactly the rest density (the seed's mass 0.1 belongs to its own units; only
+exactly the rest density (the ISO report's mass 0.1 belongs to its own units; only
 m / rho0 enters the motion). ``grid_space`` is the appendix's GridSpace,
-agents per unit length: 2 (2 GridSpace)^3 agents. At the seed's 3 the 16 m^3
+agents per unit length: 2 (2 GridSpace)^3 agents. At the ISO report's 3 the 16 m^3
 of water, spread over the 36 m^2 floor (0.44 m deep), would be one layer of
 agents; the default 8 (8192 agents) rests in three. Drop 2 starts half a
 spacing above the floor (its lowest agents one spacing up): a lattice on the
@@ -48,26 +48,26 @@ from isoflow.behaviors.fluid import block_mass
 # appendix 7.1.1
 JAR_LENGTH, JAR_HEIGHT = 6.0, 3.0
 CUBE_LENGTH = 2.0
-#: the drops' corners and velocities in the seed's axes (x, y, z), z up
+#: the drops' corners and velocities in the ISO report's axes (x, y, z), z up
 SEED_DROPS = (((0.3, 0.0, 3.5), (-0.05, -0.05, -0.2)),
               ((0.1, -0.5, 0.0), (0.0, 0.08, 0.4)))
-#: the jar's ground corner, moved from the seed's (0, 0, 0) so that both drops start inside
+#: the jar's ground corner, moved from the ISO report's (0, 0, 0) so that both drops start inside
 CORNER = (-2.0, 0.0, -2.0)
 
 
 def seed_axes(v):
-    """The seed's (x, y, z), z up, as isoflow's (x, z, y), y up."""
+    """The ISO report's (x, y, z), z up, as isoflow's (x, z, y), y up."""
     x, y, z = v
     return (float(x), float(z), float(y))
 
 
 class JarScene(Sketch):
-    """The seed's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1)."""
+    """The ISO report's jar: its two drops fall into JarLength 6 x JarHeight 3 under gravity (appendix 7.1)."""
 
     solver = solver_param("wcsph")
 
     boundary = Param("wall_weights", choices=tuple(METHODS), rebuild=True,
-                     doc="boundary method: wall_weights (seed 6.1), virtual_particles or mirror_particles (2.1.3)")
+                     doc="boundary method: wall_weights (ISO report 6.1), virtual_particles or mirror_particles (2.1.3)")
     grid_space = Param(8, min=1, max=24, rebuild=True,
                        doc="agents per unit length (the appendix's GridSpace, 3 there): 2 (2 grid_space)^3 agents")
     gravity = Param(9.81, min=0.0, max=50.0, rebuild=True, doc="downward gravity (m/s^2)")

@@ -1,8 +1,8 @@
-"""A water tap fills the seed's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH.
+"""A water tap fills the ISO report's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH.
 
-The seed's section 6.2 tap: lattice layers leave a nozzle above the jar, fall
+The ISO report's section 6.2 tap: lattice layers leave a nozzle above the jar, fall
 under gravity and pile up as an SPH fluid (Tait equation) held by Harada's wall
-weight functions. ``scale`` shrinks the seed's 6 x 3 jar; ``spacing`` sets the
+weight functions. ``scale`` shrinks the ISO report's 6 x 3 jar; ``spacing`` sets the
 particle size; ``flow`` and ``nozzle`` the count (5,000 after 10 s by default).
 """
 from isoflow import Param, Sketch, behaviors as b
@@ -12,11 +12,11 @@ from isoflow.behaviors.fluid import block_mass
 
 
 class Tap(Sketch):
-    """A water tap fills the seed's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH."""
+    """A water tap fills the ISO report's jar (Jar(6, 3) scaled down): Emitter.tap, wall weights, SPH."""
 
     solver = solver_param("dfsph")
 
-    scale = Param(0.08, min=0.02, max=1.0, doc="the seed's Jar(6, 3) scaled by this (0.08: 0.48 x 0.24)")
+    scale = Param(0.08, min=0.02, max=1.0, doc="the ISO report's Jar(6, 3) scaled by this (0.08: 0.48 x 0.24)")
     spacing = Param(0.02, min=0.005, max=0.1, doc="particle spacing (smoothing length is twice it)")
     capacity = Param(12000, min=100, max=2_000_000, doc="most particles; the oldest are recycled beyond it")
     flow = Param(2.0, min=0.0, max=20.0, doc="speed of the water leaving the nozzle (units/s)")

@@ -1,4 +1,4 @@
-"""Boundaries that hold (seed sections 2.1.3, 4.1.3, 5.1.1, 6.1): the three methods, tested.
+"""Boundaries that hold (ISO report sections 2.1.3, 4.1.3, 5.1.1, 6.1): the three methods, tested.
 
 Every method must keep a falling drop and a 20 m/s agent inside, bring a water
 column to rest, and (wall weights and virtual particles) give the hydrostatic
@@ -27,7 +27,7 @@ def fluid_stage(method, geometry, n, spacing, **fluid):
 
 
 def leaked(boundaries, f, spacing) -> int:
-    """Agents deeper than half a spacing in solid (the issue's criterion)."""
+    """Agents deeper than half a spacing in solid (what counts as a leak)."""
     return int(np.sum(boundaries.distance(f.positions) < -0.5 * spacing))
 
 

@@ -1,4 +1,4 @@
-"""Emitters (seed 6.2, the water tap): counts per second, recycling the oldest at capacity, kill volumes."""
+"""Emitters (ISO report 6.2, the water tap): counts per second, recycling the oldest at capacity, kill volumes."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Force fields (seed 1.1.2): trilinear sampling, static fields, images, dynamic and stirred fields."""
+"""Force fields (ISO report 1.1.2): trilinear sampling, static fields, images, dynamic and stirred fields."""
 import math
 
 import numpy as np

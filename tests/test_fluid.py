@@ -1,4 +1,4 @@
-"""SPH fluid (seed sections 2-3): conservation, symmetry, stability, live parameters."""
+"""SPH fluid (ISO report sections 2-3): conservation, symmetry, stability, live parameters."""
 import numpy as np
 import pytest
 
@@ -90,7 +90,7 @@ def test_interior_lattice_density_is_rest_density():
 
 
 def test_seed_demo_rest_density_gives_no_initial_pressure():
-    # seed appendix: h = 1/3 - 0.01 below the spacing 1/3, rho0 = m W(0): agents see only themselves
+    # ISO report appendix: h = 1/3 - 0.01 below the spacing 1/3, rho0 = m W(0): agents see only themselves
     h, m = 1 / 3 - 0.01, 0.1
     st = Stage()
     f = st.swarm("fluid", 432)

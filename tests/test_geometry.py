@@ -39,7 +39,7 @@ def test_box_distances():
 
 
 def test_jar_distances_and_open_top():
-    j = Jar(6, 3)  # the seed's jar: JarLength 6, JarHeight 3, GroundLeftCorner (0, 0, 0)
+    j = Jar(6, 3)  # the ISO report's jar: JarLength 6, JarHeight 3, GroundLeftCorner (0, 0, 0)
     check(j, [((3, 1, 3), 1.0),          # above the floor
               ((1, 0.5, 3), 0.5),        # nearest the floor
               ((0.2, 2, 3), 0.2),        # nearest a wall

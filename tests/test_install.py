@@ -104,7 +104,7 @@ def test_a_project_folder_works_from_anywhere(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("ref", ["evil.py", "sub/evil.py", "../evil", "/tmp/evil.py", "two drops"])
 def test_a_preset_never_runs_a_file_it_names(tmp_path, monkeypatch, ref):
-    """Defect 3: a preset's ``sketch`` is a name; a path is refused and its file never runs."""
+    """A preset's ``sketch`` is a name; a path is refused and its file never runs."""
     monkeypatch.chdir(tmp_path)
     marker = tmp_path / "ran"
     for f in (tmp_path / "evil.py", tmp_path / "sub" / "evil.py"):
@@ -123,7 +123,7 @@ def test_a_preset_never_runs_a_file_it_names(tmp_path, monkeypatch, ref):
 
 
 def test_a_file_with_the_wrong_extension_is_not_not_found(tmp_path):
-    """Defect 13: an existing file with the wrong extension says so, not 'not found'."""
+    """An existing file with the wrong extension says so, not 'not found'."""
     (tmp_path / "sketch.txt").write_text(DOT)
     (tmp_path / "preset.json").write_text("{}")
     with pytest.raises(SketchError, match=r"sketch.txt: not a sketch file \(a sketch is a .py file\)$"):

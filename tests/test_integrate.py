@@ -1,4 +1,4 @@
-"""Integrators (seed section 3.3) on a harmonic oscillator; adaptive substeps."""
+"""Integrators (ISO report section 3.3) on a harmonic oscillator; adaptive substeps."""
 import math
 
 import pytest
@@ -55,7 +55,7 @@ def test_adaptive_steps_split_a_frame_by_the_cfl_bound():
 
 
 def test_fixed_steps_carry_the_remainder_across_frames():
-    st = Stage(timestep="fixed", dt=0.1)   # the seed's IntegrationTimeStep
+    st = Stage(timestep="fixed", dt=0.1)   # the ISO report's IntegrationTimeStep
     s = st.swarm("p", 1, space=None)
     s.add_points([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]])
     steps = [st.step(1 / 30) for _ in range(9)]

@@ -1,4 +1,4 @@
-"""The sketches of issue 14: the singing flock sends its voices as OSC; the pool pulses with the bass."""
+"""The OSC and sound sketches: the singing flock sends its voices as OSC; the pool pulses with the bass."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Müller 2003 kernels (seed eqs. 13-15): normalisation, gradients, Laplacians."""
+"""Müller 2003 kernels (ISO report eqs. 13-15): normalisation, gradients, Laplacians."""
 import numpy as np
 import pytest
 
@@ -75,7 +75,7 @@ def test_viscosity_laplacian_is_seed_formula():
 
 
 def test_poly6_self_density_factor_of_the_appendix():
-    # seed appendix: myKernel = 1.5667 / h^3
+    # ISO report appendix: myKernel = 1.5667 / h^3
     assert kernels.poly6_at_zero(1.0) == pytest.approx(1.5667, abs=1e-4)
     w, _, _ = kernels.evaluate("poly6", np.zeros((1, 3)), H)
     assert w[0] == pytest.approx(kernels.poly6_at_zero(H), rel=1e-5)

@@ -32,7 +32,7 @@ def test_ply_round_trip(tmp_path):
 
 
 def test_an_empty_swarm_exports_an_empty_cloud(tmp_path):
-    """Defect 2: a swarm with no agents on a frame (a tap before it opens) used to crash trimesh."""
+    """A swarm with no agents on a frame (a tap before it opens) used to crash trimesh."""
     st = Stage()
     st.swarm("tap", 10, space=None)
     full = st.swarm("full", 4, space=None)

@@ -52,12 +52,12 @@ def not_blank(img: np.ndarray, background) -> int:
     return int((np.abs(img.astype(float) - bg).max(axis=2) > 24).sum())
 
 
-def test_the_lists_are_found_and_the_issue_5_sketches_have_presets():
+def test_the_lists_are_found_and_the_swarm_sketches_have_presets():
     names = {p.stem for p in SKETCHES}
-    issue5 = {"tap", "starlings", "fish_in_water", "smoke", "stir", "drops_and_flock"}
-    assert issue5 | {"two_drops"} <= names
+    swarm_sketches = {"tap", "starlings", "fish_in_water", "smoke", "stir", "drops_and_flock"}
+    assert swarm_sketches | {"two_drops"} <= names
     of = {pr.load(p).sketch for p in PRESETS}
-    assert issue5 <= of, f"sketches without a preset: {sorted(issue5 - of)}"
+    assert swarm_sketches <= of, f"sketches without a preset: {sorted(swarm_sketches - of)}"
 
 
 @pytest.mark.parametrize("path", SKETCHES, ids=[p.stem for p in SKETCHES])

@@ -95,7 +95,7 @@ def test_a_resting_column_holds_the_rest_density_and_each_solve_converges(name, 
 #: how close DFSPH's mid-depth pressure (both solves' pressures, averaged) comes to rho0 g (H - y).
 #: Measured on this 10 x 10 x 6 column: 1.21-1.23 for every boundary method; the split between
 #: the density and the divergence solve's share moves from frame to frame (the density share alone
-#: reads 0.96 on virtual particles, 1.17 on wall weights, 0.76 on mirrors). Not the issue's 5%.
+#: reads 0.96 on virtual particles, 1.17 on wall weights, 0.76 on mirrors). Not within 5%.
 HYDROSTATIC = 0.3
 
 

@@ -5,7 +5,7 @@ from .forces import Gravity, Spring
 
 __all__ = ["Behavior", "Fluid", "Gravity", "Spring"]
 
-# issue 5: flocking, force fields, forces, emitters, interactions between swarms
+# flocking, force fields, forces, emitters, interactions between swarms
 from .forces import Attractor, Damping, Drag, Jitter, Repulsor, SpeedLimit
 from .flock import DistanceGrid, Flock
 from .field import ForceField, StirField, VectorGrid

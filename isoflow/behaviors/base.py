@@ -1,6 +1,6 @@
 """Behavior: one concept of the swarm's life, as kernel passes over the whole swarm.
 
-ISO's behaviors act agent by agent; the seed (section 5.1) found SPH to be a
+ISO's behaviors act agent by agent; the ISO report (section 5.1) found SPH to be a
 *global* behavior that must run data-parallel. Here every behavior is a few
 Taichi kernel launches over all agents of its swarm. A behavior
 

@@ -7,7 +7,7 @@ the same :class:`~isoflow.space.GridSpace` (``stage.swarm(..., space="water")``)
 
 * :class:`CarriedByFluid` -- agents (fish) in an SPH fluid feel the fluid's
   velocity, interpolated at their positions with the poly6 kernel of the fluid
-  (seed eqs. 5-6 and 13)::
+  (ISO report eqs. 5-6 and 13)::
 
       u(x) = sum_j m_j / rho_j  v_j  W_poly6(x - x_j, h)
 

@@ -1,4 +1,4 @@
-"""Emitters and kill volumes: the seed's water tap (section 6.2), as kernel passes.
+"""Emitters and kill volumes: the ISO report's water tap (section 6.2), as kernel passes.
 
 :class:`Emitter` adds agents continuously, in ``before_step``:
 
@@ -193,7 +193,7 @@ def disc_lattice(radius: float, spacing: float) -> np.ndarray:
 
 
 class Emitter(Behavior):
-    """A nozzle that emits agents continuously (the seed's water tap): a rate, a disc, a jet."""
+    """A nozzle that emits agents continuously (the ISO report's water tap): a rate, a disc, a jet."""
 
     default_name = "emitter"
     writes = ("pos", "vel", "acc", "color", "mass", "density", "pressure", "size", "age", "lifetime", "id")

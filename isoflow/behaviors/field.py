@@ -1,4 +1,4 @@
-"""Force fields: vectors on a regular grid acting on agents (seed section 1.1.2).
+"""Force fields: vectors on a regular grid acting on agents (ISO report section 1.1.2).
 
 ISO's grid space "manages the distribution of vectors on an n-dimensional regular
 grid [that] can serve as static or dynamic force fields and propel or slow down
@@ -515,7 +515,7 @@ class ForceField(Behavior):
 
 
 class StirField(Behavior):
-    """The swarm's motion stirs a :class:`VectorGrid` (seed 1.1.2: "a force field based on
+    """The swarm's motion stirs a :class:`VectorGrid` (ISO report 1.1.2: "a force field based on
     tracked visitor motion").
 
     Every step, after the integrator: each agent splats its velocity onto the 8 nodes

@@ -680,7 +680,7 @@ class Flock(Behavior):
 
 
 #: The flock's uniform block (see :class:`isoflow.uniforms.UniformLayout`); kernels read ``u[U.max_speed]``.
-#: ``seed`` and ``fov`` are not in it: the seed is a kernel argument, the field of view arrives as ``cos_fov``.
+#: ``seed`` and ``fov`` are not in it: the random seed is a kernel argument, the field of view arrives as ``cos_fov``.
 U = UniformLayout(Flock, [
     "separation_radius", "alignment_radius", "cohesion_radius", "separation", "alignment", "cohesion",
     "max_speed", "min_speed", "max_force", "agility",

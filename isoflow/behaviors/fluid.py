@@ -1,4 +1,4 @@
-"""SPH fluid: Müller, Charypar & Gross 2003, as derived in seed sections 2-3.
+"""SPH fluid: Müller, Charypar & Gross 2003, as derived in ISO report sections 2-3.
 
 Two data-parallel passes over the swarm, each visiting the neighbours within
 the smoothing length ``h`` through the grid space:
@@ -344,7 +344,7 @@ def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
                   use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                   use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                   use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
-    """Shepard normalisation (seed section 2.1): rho_i / sum_j (m_j / rho_j) W_ij with the raw
+    """Shepard normalisation (ISO report section 2.1): rho_i / sum_j (m_j / rho_j) W_ij with the raw
     summation densities of this step, then the pressure."""
     ti.loop_config(serialize=serial)
     for i in range(n):
@@ -588,7 +588,7 @@ class FluidBoundary(Behavior):
 
 
 class Fluid(FluidSolver):
-    """SPH fluid of Müller et al. 2003 (seed sections 2-3): density, pressure, viscosity.
+    """SPH fluid of Müller et al. 2003 (ISO report sections 2-3): density, pressure, viscosity.
 
     The ``wcsph`` solver: explicit weakly compressible SPH under the stage's integrator."""
 
@@ -630,7 +630,7 @@ class Fluid(FluidSolver):
         dt = cfl * h / (self.sound_speed() + vmax + 1e-12)
         nu = self.viscosity / self.rest_density
         if nu > 0:
-            dt = min(dt, 0.125 * h * h / nu)  # Morris et al., seed section 4.1.4
+            dt = min(dt, 0.125 * h * h / nu)  # Morris et al., ISO report section 4.1.4
         return dt
 
     def dt_limit_name(self, vmax: float, amax: float) -> str:

@@ -23,7 +23,7 @@ vec3 = ti.math.vec3
 
 
 class Gravity(Behavior):
-    """Uniform gravity g (the seed's gravity force, rho g in eq. 2; as acceleration g)."""
+    """Uniform gravity g (the ISO report's gravity force, rho g in eq. 2; as acceleration g)."""
 
     default_name = "gravity"
     writes = ("acc",)
@@ -169,7 +169,7 @@ def _jitter(f3: ND3, i1: NDI, n: ti.i32, amp: ti.f32, ax: ti.f32, ay: ti.f32, az
 
 
 class Jitter(Behavior):
-    """Random kicks (the seed's randomize behavior): a Brownian random walk of the velocity.
+    """Random kicks (the ISO report's randomize behavior): a Brownian random walk of the velocity.
 
     Each step adds ``strength / sqrt(dt) * N(0, 1)`` per axis to the acceleration,
     so that the velocity's random walk (standard deviation ``strength * sqrt(t)``) does

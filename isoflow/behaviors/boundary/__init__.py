@@ -1,4 +1,4 @@
-"""Boundaries of the fluid (seed sections 2.1.3, 4.1.3, 5.1.1, 6.1).
+"""Boundaries of the fluid (ISO report sections 2.1.3, 4.1.3, 5.1.1, 6.1).
 
 * :mod:`.geometry`: shapes and meshes with exact signed distances, their
   composition into the free-space field ``phi`` (positive where fluid may be),

@@ -3,7 +3,7 @@
 After each step, an agent closer than ``margin`` to the boundary (phi < margin
 on the signed distance grid) is moved back to phi = margin along the normal;
 its velocity into the wall is reflected with ``restitution`` and its tangential
-velocity scaled by ``1 - friction``. This is a constraint, not SPH: the seed's
+velocity scaled by ``1 - friction``. This is a constraint, not SPH: the ISO report's
 three fluid methods are :mod:`virtual_particles`, :mod:`mirror_particles` and
 :mod:`wall_weight`.
 """

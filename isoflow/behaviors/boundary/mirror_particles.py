@@ -1,4 +1,4 @@
-"""Mirror particles, virtual particles of type II (seed sections 2.1.3 and 4.1.3).
+"""Mirror particles, virtual particles of type II (ISO report sections 2.1.3 and 4.1.3).
 
 For every agent closer than the cut-off to a planar wall (within the wall's
 rectangle, padded by the cut-off), a mirror particle is
@@ -6,7 +6,7 @@ placed symmetrically on the other side of the wall, with the agent's mass,
 density and pressure and the opposite velocity (no-slip). An agent in a corner
 of a box gets up to 3 mirrors, one per wall (section 4.1.3).
 
-The seed could not make mirrors take part in the time step that created them
+The ISO report could not make mirrors take part in the time step that created them
 (section 4.1.3, "additional approximation errors"): ISO updated agent by agent.
 Here one step is
 
@@ -21,7 +21,7 @@ so every sum of the step sees the mirrors of that step.
 
 A lone agent, or one at a free surface, has less than the rest density and so
 no pressure (negative pressure is clamped): its mirror alone cannot push it
-back. The seed used type I particles' repulsion beside the mirrors; here the
+back. The ISO report used type I particles' repulsion beside the mirrors; here the
 agent and its own mirror repel with eq. 7 (``repulsion``, ``contact``) once
 they are closer than a spacing, that is once the agent is closer than half a
 spacing to the wall.
@@ -148,7 +148,7 @@ class MirrorParticles(FluidBoundary):
     cutoff = Param(1.0, min=0.05, max=4.0, doc="agents closer than cutoff x h to a wall get a mirror")
     per_agent = Param(3, min=1, max=6, doc="most mirrors per agent (3 in a box corner, section 4.1.3)")
     wall = Param("no_slip", choices=("no_slip", "free_slip"),
-                 doc="mirror velocity: opposite (no-slip, the seed's) or reflected in the wall (free-slip)")
+                 doc="mirror velocity: opposite (no-slip, the ISO report's) or reflected in the wall (free-slip)")
     repulsion = Param(0.01, min=0.0, max=100.0,
                       doc="least D of eq. 7 (agent-mirror), as a fraction of c^2; D >= |v|max^2 (0: off)")
     contact = Param(1.0, min=0.05, max=10.0,

@@ -1,9 +1,9 @@
-"""Virtual particles of type I (seed section 2.1.3, eq. 7).
+"""Virtual particles of type I (ISO report section 2.1.3, eq. 7).
 
 Fixed particles sampled on the boundary surface (trimesh for meshes) form a
 static swarm in the fluid's space. They take part in the fluid's sums:
 
-* density: ``rho_i += sum_b m_b W_poly6``. The seed: "in order to correctly
+* density: ``rho_i += sum_b m_b W_poly6``. The ISO report: "in order to correctly
   calculate the density of the real particles at the boundary, several layers
   of virtual particles type I have to be initialized". The layers continue the
   fluid's lattice behind the wall: layers ``s_b`` apart from depth ``s/2`` to
@@ -17,13 +17,13 @@ static swarm in the fluid's space. They take part in the fluid's sums:
 * pressure: the symmetric eq. 8 with the agent's own pressure mirrored onto the
   boundary particle (``pressure = "mirror"``), or with zero wall pressure;
 * viscosity: eq. 11 with the wall at rest, scaled by ``friction``: the wall
-  drags the fluid and takes energy out of it, which is what stops the seed's
+  drags the fluid and takes energy out of it, which is what stops the ISO report's
   drops from bouncing on the jar's floor for ever (section 5.1.1);
 * the repulsion of eq. 7, of Lennard-Jones form with exponents 12 and 4::
 
       f_ij = D ((r0 / r)^12 - (r0 / r)^4) x_ij / r^2   for r <= r0,
 
-  as an acceleration, with ``D = max(repulsion * c^2, |v|max^2)``: the seed
+  as an acceleration, with ``D = max(repulsion * c^2, |v|max^2)``: the ISO report
   takes D "of the same scale as the square of the largest velocity" and its
   behavior kept the agents' maximal velocity for it (section 4.1.3); here
   |v|max is the swarm's, measured every step, and c the fluid's sound speed
@@ -31,7 +31,7 @@ static swarm in the fluid's space. They take part in the fluid's sums:
   barrier D (r0/r)^10 / 10 exceeds |v|^2 / 2. The force is capped at
   r = r0 / 2 (explicit steps cannot resolve r^-13 closer than that), and
   ``r0`` a fraction of
-  the fluid's spacing (the seed: "close to the initial particle spacing";
+  the fluid's spacing (the ISO report: "close to the initial particle spacing";
   default one spacing: the distance from a resting fluid's first layer to the
   first boundary layer, so the repulsion is zero at rest and acts as soon as
   an agent presses on the wall).
@@ -43,7 +43,7 @@ column ringing; at half the spacing 8%, and its kinetic energy 15 times lower.
 With r0 at the resting distance instead of one spacing, a drop falling 1 m
 into the jar pushed 2 of 1,728 agents through the wall.
 
-Limits: the seed's leaks came from steps longer than the cut-off (section 5.1.1);
+Limits: the ISO report's leaks came from steps longer than the cut-off (section 5.1.1);
 here the adaptive step keeps every move below ``cfl * r0 / 4`` (a length scale
 of the step) and below ``cfl * sqrt(r0 / (4 |a|max))``, so the repulsion is
 always felt and resolved; fast agents near walls make the steps short. A boundary sampled coarser than ``r0`` has gaps: keep ``spacing``
@@ -60,7 +60,7 @@ from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 
 
 class VirtualParticles(FluidBoundary):
-    """Boundary particles of type I with the repulsion of eq. 7 (seed section 2.1.3)."""
+    """Boundary particles of type I with the repulsion of eq. 7 (ISO report section 2.1.3)."""
 
     default_name = "walls"
     reads = ("pos", "vel", "density", "pressure")

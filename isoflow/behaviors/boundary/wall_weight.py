@@ -1,4 +1,4 @@
-"""Wall weight functions: Harada, Koshizuka & Kawaguchi 2007 (seed section 6.1, eqs. 16-19).
+"""Wall weight functions: Harada, Koshizuka & Kawaguchi 2007 (ISO report section 6.1, eqs. 16-19).
 
 The boundary is a signed distance field (section 6.1.1): phi(x) > 0 in the
 fluid's free space, the wall normal n = grad phi / |grad phi|. No boundary
@@ -15,7 +15,7 @@ length, as functions of the distance d to the wall, and tabulated:
   pressure force with the agent's own pressure mirrored onto the wall particles,
   ``a_i += 2 (p_i / rho_i^2) rho0 Z_grad(phi_i) n``; it balances the pressure of
   the fluid above a floor (hydrostatics);
-* eq. 18, the pressure term of the seed: an agent closer than ``d`` to the wall
+* eq. 18, the pressure term of the ISO report: an agent closer than ``d`` to the wall
   is pushed back by the penetration, ``f_i = m_i (d - phi_i) n / dt^2``. This
   "force" is a position correction in disguise (it scales with 1/dt^2, so it
   cannot enter the adaptive step's acceleration bound without driving dt to
@@ -121,7 +121,7 @@ def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
 
 
 class WallWeights(FluidBoundary):
-    """Harada 2007 wall weight functions (seed eqs. 16-19) on a signed distance field."""
+    """Harada 2007 wall weight functions (ISO report eqs. 16-19) on a signed distance field."""
 
     default_name = "walls"
     reads = ("pos", "vel", "density", "pressure")
@@ -131,7 +131,7 @@ class WallWeights(FluidBoundary):
                     doc="fluid lattice spacing of the wall particles (figure 6); 0: (m/rho0)^(1/3)")
     wall_distance = Param(0.5, min=0.0, max=10.0,
                           doc="d of eq. 18 in spacings: closer agents are pushed back by (d - phi) n / dt^2")
-    push = Param(True, doc="apply eq. 18's push-back (the seed's wall pressure term)")
+    push = Param(True, doc="apply eq. 18's push-back (the ISO report's wall pressure term)")
     pressure_term = Param(True, doc="wall part of the symmetric pressure force with mirrored pressure")
     friction = Param(1.0, min=0.0, max=100.0, doc="scale of the wall viscosity term Z_visc of eq. 17")
     sdf_cell = Param(0.5, min=0.05, max=4.0, doc="distance grid cell in units of the smoothing length")

@@ -1,7 +1,7 @@
-"""The bad-input audit's defects (issue 13, item 6): each ends in one clear line, nothing left behind.
+"""Bad input ends in one clear line and leaves nothing behind: interrupted and failed renders,
+full disks, meshes that are not UTF-8, bad seeds and values, memory estimates, the blow-up advice.
 
-(Defects 2 and 3 are in test_render_export.py and test_install.py; 11, the blow-up advice, is
-not fixed here: it lives in stage.py.)
+(An empty swarm's export is in test_render_export.py, a preset naming a file in test_install.py.)
 """
 import errno
 import os
@@ -286,14 +286,14 @@ def small_disk(tmp_path):
     ("v.gif", "isoflow: error: ffmpeg failed to finish {d}/v.gif: no space left on device"),
     ("fr/", "isoflow: error: cannot write {d}/fr/frame_0000N.png: No space left on device")])
 def test_a_really_full_disk(capsys, small_disk, out, last):
-    """Defect 12 on a real full file system (ffmpeg may even exit 0 when it cannot finish the file)."""
+    """A really full file system (ffmpeg may even exit 0 when it cannot finish the file)."""
     rc, _, line = run(capsys, "render", "--frames", "60", "--size", "640x480", "-q", "-o", f"{small_disk}/{out}")
     assert rc == 1 and re.sub(r"frame_0000\d", "frame_0000N", line) == last.format(d=small_disk)
     assert list(small_disk.iterdir()) == []                   # nothing half-written left
 
 
 def test_density_shader_compares_with_the_fluids_rest_density():
-    """Defect 8: the density shader's default reference is the fluid's rho0, not the swarm's 1000."""
+    """The density shader's default reference is the fluid's rho0, not the swarm's 1000."""
     from isoflow import Stage, behaviors as b
     from isoflow.render import Camera, DrawList, RenderSettings, Renderer
     st = Stage()
@@ -313,7 +313,7 @@ def test_density_shader_compares_with_the_fluids_rest_density():
     assert np.array_equal(images[0], images[1]) and not np.array_equal(images[0], images[2])
 
 
-def test_defect_11_blow_up_advice_fits_the_settings_and_a_viscous_step_limit_is_not_a_blow_up():
+def test_blow_up_advice_fits_the_settings_and_a_viscous_step_limit_is_not_a_blow_up():
     from isoflow import SimulationBlowUp, Stage, behaviors as b
     from isoflow.behaviors.fluid import block_mass
 
