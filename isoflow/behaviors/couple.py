@@ -51,79 +51,84 @@ U_LEN = 16
 
 
 @ti.func
-def _volume(b1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
+def _volume(other1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
     v = fixed
     if fixed <= 0.0:
-        v = b1[MASS, j] / ti.max(b1[DENSITY, j], 1e-12)
+        v = other1[MASS, j] / ti.max(other1[DENSITY, j], 1e-12)
     return v
 
 
 @cached
 @ti.kernel
-def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
+def _carried(agents3: ND3, agents1: ND1, n_agents: ti.i32, other3: ND3, other1: ND1, other_cells: IDX, grid: GridND,
+             u: UNI, serial: ti.template()):
+    """The agents (``agents3``, ``agents1``: their vec3 and scalar rows) take the other swarm's
+    interpolated velocity (``other3``, ``other1``, binned by ``other_cells``) and push it back."""
     ti.loop_config(serialize=serial)
-    for i in range(na):
+    for i in range(n_agents):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
         k = coeffs_from(u, CARRIED_U.kernel)
         drag, react, norm = u[CARRIED_U.drag], u[CARRIED_U.reaction], u[CARRIED_U.normalize]
-        xi = a3[POS, i]
+        xi = agents3[POS, i]
         c = cell_coord(xi, g)
         R = reach(k.h, g)
         S = 0.0
         U = vec3(0.0)
         for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-            b, e = row_range(bcs, g, c, dy, dz, R)
+            b, e = row_range(other_cells, g, c, dy, dz, R)
             for j in range(b, e):
-                d = xi - b3[POS, j]
+                d = xi - other3[POS, j]
                 r2 = d.dot(d)
                 if r2 < k.h2:
-                    w = _volume(b1, j, 0.0) * poly6(r2, k)
+                    w = _volume(other1, j, 0.0) * poly6(r2, k)
                     S += w
-                    U += w * b3[VEL, j]
+                    U += w * other3[VEL, j]
         if S > 0.0:
             uf = U
             if norm != 0.0:
                 uf = U / S
-            ai = drag * (uf - a3[VEL, i])
-            a3[ACC, i] += ai
+            ai = drag * (uf - agents3[VEL, i])
+            agents3[ACC, i] += ai
             if react != 0.0:
-                F = (react * a1[MASS, i]) * ai
+                F = (react * agents1[MASS, i]) * ai
                 for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-                    b, e = row_range(bcs, g, c, dy, dz, R)
+                    b, e = row_range(other_cells, g, c, dy, dz, R)
                     for j in range(b, e):
-                        d = xi - b3[POS, j]
+                        d = xi - other3[POS, j]
                         r2 = d.dot(d)
                         if r2 < k.h2:
-                            w = _volume(b1, j, 0.0) * poly6(r2, k) / S
-                            ti.atomic_add(b3[ACC, j], (-w / b1[MASS, j]) * F)
+                            w = _volume(other1, j, 0.0) * poly6(r2, k) / S
+                            ti.atomic_add(other3[ACC, j], (-w / other1[MASS, j]) * F)
 
 
 @cached
 @ti.kernel
-def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
+def _avoid(agents3: ND3, n_agents: ti.i32, other3: ND3, other1: ND1, other_cells: IDX, grid: GridND, u: UNI,
+           serial: ti.template()):
+    """The agents steer down the gradient of the other swarm's colour field."""
     ti.loop_config(serialize=serial)
-    for i in range(na):
+    for i in range(n_agents):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
         k = coeffs_from(u, AVOID_U.kernel)
         fixed = u[AVOID_U.agent_volume]
         scale = -u[AVOID_U.strength] * k.h
         look = u[AVOID_U.lookahead]
         grad = vec3(0.0)
-        npts = 2 if look * a3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
+        npts = 2 if look * agents3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
         for p in range(npts):
-            xi = a3[POS, i]
+            xi = agents3[POS, i]
             if p == 1:
-                xi += a3[VEL, i] * look     # the probe ahead: feel a surface before crossing it
+                xi += agents3[VEL, i] * look     # the probe ahead: feel a surface before crossing it
             c = cell_coord(xi, g)
             R = reach(k.h, g)
             for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-                b, e = row_range(bcs, g, c, dy, dz, R)
+                b, e = row_range(other_cells, g, c, dy, dz, R)
                 for j in range(b, e):
-                    d = xi - b3[POS, j]
+                    d = xi - other3[POS, j]
                     r2 = d.dot(d)
                     if r2 < k.h2:
-                        grad += _volume(b1, j, fixed) * poly6_grad(d, r2, k)
-        a3[ACC, i] += scale * grad
+                        grad += _volume(other1, j, fixed) * poly6_grad(d, r2, k)
+        agents3[ACC, i] += scale * grad
 
 
 class _Coupling(Behavior):

@@ -309,7 +309,7 @@ def _chunk_sums(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), 
 
 @cached
 @ti.kernel
-def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wrow: ti.i32,
+def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf: SDF3, wander_row: ti.i32,
                 seed: ti.i32, serial: ti.template(), by_cell: ti.template()):
     """Steering of every rule into acc: a pure function of the state (priming is harmless).
 
@@ -348,22 +348,22 @@ def _steer_pass(f3: ND3, i1: NDI, n: ti.i32, cs: IDX, grid: GridND, u: UNI, sdf:
                                     nali += na2
                                     ncoh += nc2
                                 _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u,
-                                             sdf, wrow, seed)
+                                             sdf, wander_row, seed)
                         base += LANES
                     last = i    # done
         for a in range(first, last):
             xa, va = f3[POS, a], f3[VEL, a]
             sp, hd, see_all = _heading(va, u[U.cos_fov])
             sep, ali, coh, nsep, nali, ncoh = _image_sums(a, xa, hd, see_all, False, f3, cs, g, u)
-            _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u, sdf, wrow, seed)
+            _steer_agent(a, xa, va, sp, hd, sep, ali, coh, nsep, nali, ncoh, f3, i1, u, sdf, wander_row, seed)
 
 
 @ti.func
 def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3, ali: vec3, coh: vec3,
                  nsep: ti.f32, nali: ti.f32, ncoh: ti.f32, f3: ti.template(), i1: ti.template(),
-                 u: ti.template(), sdf: ti.template(), wrow: ti.i32, seed: ti.i32):
+                 u: ti.template(), sdf: ti.template(), wander_row: ti.i32, seed: ti.i32):
     """Every rule's steering of agent i from its neighbour sums, added to its acc row."""
-    si = sdf_info(u, U.sdf)
+    sdf_grid = sdf_info(u, U.sdf)
     vmax, fmax, agil = u[U.max_speed], u[U.max_force], u[U.agility]
     vmin = u[U.min_speed]
     world = ti.cast(u[U.world], ti.i32)
@@ -389,9 +389,9 @@ def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3,
             side = rng.unit3(i1[ID, i], 0, seed, 7)
             ac += u[U.contain] * contain_steer(vi, nrm, q, vmin, vmax, agil, fmax, side)
     if u[U.has_sdf] != 0.0 and u[U.avoid] != 0.0:
-        phi = sdf_value(sdf, si, probe)
+        phi = sdf_value(sdf, sdf_grid, probe)
         if phi < margin:
-            nrm = sdf_direction(sdf, si, xi, ti.max(0.5 * si.cell, 0.25 * margin))
+            nrm = sdf_direction(sdf, sdf_grid, xi, ti.max(0.5 * sdf_grid.cell, 0.25 * margin))
             q = ti.min(1.0, (margin - phi) / margin)
             urgency = ti.max(urgency, q)
             side = rng.unit3(i1[ID, i], 0, seed, 7)
@@ -423,7 +423,7 @@ def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3,
         a += u[U.cruise] * truncate(agil * (u[U.cruise_speed] - sp) * hd, fmax)
     # wander: toward a point on a sphere ahead (the point random-walks in after_step)
     if u[U.wander] != 0.0:
-        w = f3[wrow, i]
+        w = f3[wander_row, i]
         if w.dot(w) < 0.5:  # not started yet: a random point of the sphere
             w = rng.unit3(i1[ID, i], 0, seed, 2)
         target = hd * u[U.wander_distance] + w * u[U.wander_radius]
@@ -434,11 +434,11 @@ def _steer_agent(i: ti.i32, xi: vec3, vi: vec3, sp: ti.f32, hd: vec3, sep: vec3,
 
 @cached
 @ti.kernel
-def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: ti.i32, step: ti.i32,
+def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wander_row: ti.i32, step: ti.i32,
                  seed: ti.i32, dt: ti.f32, serial: ti.template()):
     """After the integrator: speed clamp, periodic wrap, hard SDF wall, size and color, and
     the wander point's random walk on its unit sphere (a hash of id, step and seed)."""
-    si = sdf_info(u, U.sdf)
+    sdf_grid = sdf_info(u, U.sdf)
     vmax, vmin = u[U.max_speed], u[U.min_speed]
     world = ti.cast(u[U.world], ti.i32)
     lo = _u3(u, U.bounds_lo)
@@ -446,9 +446,9 @@ def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: 
     L = hi - lo
     hard = u[U.has_sdf] != 0.0 and u[U.hard_wall] != 0.0
     size = u[U.size]
-    cby = ti.cast(u[U.color_by], ti.i32)
-    c0 = _u3(u, U.color_slow)
-    c1 = _u3(u, U.color_fast)
+    color_mode = ti.cast(u[U.color_by], ti.i32)
+    color_slow = _u3(u, U.color_slow)
+    color_fast = _u3(u, U.color_fast)
     wander = u[U.wander] != 0.0
     step_len = u[U.wander_jitter] * ti.sqrt(dt)
     ti.loop_config(serialize=serial)
@@ -456,9 +456,9 @@ def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: 
         x = f3[POS, i]
         v = f3[VEL, i]
         if hard:
-            phi = sdf_value(sdf, si, x)
+            phi = sdf_value(sdf, sdf_grid, x)
             if phi < 0.0:
-                nrm = sdf_normal(sdf, si, x)
+                nrm = sdf_normal(sdf, sdf_grid, x)
                 x -= phi * nrm
                 vn = v.dot(nrm)
                 if vn < 0.0:
@@ -477,19 +477,19 @@ def _finish_pass(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, u: UNI, sdf: SDF3, wrow: 
         f3[POS, i] = x
         f3[VEL, i] = v
         if wander:
-            w = f3[wrow, i]
+            w = f3[wander_row, i]
             if w.dot(w) < 0.5:
                 w = rng.unit3(i1[ID, i], 0, seed, 2)
             w += step_len * rng.normal3(i1[ID, i], step, seed, 0)
             if w.dot(w) < 1e-12:
                 w = rng.unit3(i1[ID, i], step, seed, 2)
-            f3[wrow, i] = w.normalized()
+            f3[wander_row, i] = w.normalized()
         if size > 0.0 and f1[SIZE, i] <= 0.0:
             f1[SIZE, i] = size
-        if cby == 1:
+        if color_mode == 1:
             t = ti.min(1.0, v.norm() / ti.max(vmax, 1e-9))
-            f3[COLOR, i] = c0 + (c1 - c0) * t
-        elif cby == 2:
+            f3[COLOR, i] = color_slow + (color_fast - color_slow) * t
+        elif color_mode == 2:
             sp2 = v.norm()
             if sp2 > 1e-9:
                 f3[COLOR, i] = 0.5 + 0.5 * v / sp2

@@ -72,6 +72,12 @@ MAX_LISTED = 64
 MAX_CHUNK_LISTED = 96
 ZR, ZG, ZV = 0, 1, 2
 
+# The passes' arguments: f3 and f1 are a swarm's vec3 and scalar rows (isoflow.swarm), cs its cell starts,
+# g the grid, k the kernel constants; virtual3, virtual1, virtual_cells the same of the type-I boundary
+# particles (slot "bp"), mirror3, mirror1, mirror_cells of the mirror particles ("mp"); sdf the walls'
+# distance grid, sdf_grid where it lies, wall_tables the wall weight tables Z(d) and wall their constants
+# ("ww"); fluid and virtual the fluid's and the boundary particles' constants from the uniform block.
+
 
 @ti.func
 def fluid_params(u: ti.template()) -> FluidParams:
@@ -95,25 +101,25 @@ def wall_params(u: ti.template()) -> WallParams:
 
 
 @ti.func
-def ztable(zt: ti.template(), wp: ti.template(), row: ti.i32, d: ti.f32) -> ti.f32:
+def ztable(wall_tables: ti.template(), wall: ti.template(), row: ti.i32, d: ti.f32) -> ti.f32:
     """Linear interpolation of wall weight table ``row`` at wall distance ``d``."""
     v = 0.0
-    if d < wp.dmax:
-        f = ti.max(d, 0.0) * wp.inv_dd
-        k = ti.min(ti.cast(f, ti.i32), wp.nz - 2)
+    if d < wall.dmax:
+        f = ti.max(d, 0.0) * wall.inv_dd
+        k = ti.min(ti.cast(f, ti.i32), wall.nz - 2)
         t = f - k
-        v = (1.0 - t) * zt[row, k] + t * zt[row, k + 1]
+        v = (1.0 - t) * wall_tables[row, k] + t * wall_tables[row, k + 1]
     return v
 
 
 @ti.func
-def _eos(rho: ti.f32, fp: ti.template()) -> ti.f32:
+def _eos(rho: ti.f32, fluid: ti.template()) -> ti.f32:
     p = 0.0
-    if fp.eos == 0:
-        p = fp.stiffness * (rho - fp.rho0)                                   # eq. 9
+    if fluid.eos == 0:
+        p = fluid.stiffness * (rho - fluid.rho0)                                   # eq. 9
     else:
-        p = fp.stiffness * (ti.pow(ti.max(rho, 0.0) / fp.rho0, fp.gamma) - 1.0)  # eq. 10
-    if fp.clamp and p < 0.0:
+        p = fluid.stiffness * (ti.pow(ti.max(rho, 0.0) / fluid.rho0, fluid.gamma) - 1.0)  # eq. 10
+    if fluid.clamp and p < 0.0:
         p = 0.0
     return p
 
@@ -176,48 +182,50 @@ def _density_and_list(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(),
 
 @ti.func
 def _total(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
-           k: ti.template(), fp: ti.template(), volume: ti.template(), nbr: ti.template(), nn: ti.template(),
-           use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
-           use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-           use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
-           wp: ti.template()) -> ti.f32:
+           k: ti.template(), fluid: ti.template(), volume: ti.template(), nbr: ti.template(), nn: ti.template(),
+           use_bp: ti.template(), virtual3: ti.template(), virtual1: ti.template(), virtual_cells: ti.template(),
+           use_mp: ti.template(), mirror3: ti.template(), mirror1: ti.template(), mirror_cells: ti.template(),
+           use_ww: ti.template(), sdf: ti.template(), sdf_grid: ti.template(), wall_tables: ti.template(),
+           wall: ti.template()) -> ti.f32:
     """Density (eq. 6, and eq. 16's wall term) or, with ``volume``, the Shepard sum of volumes.
     Boundary and mirror particles count with the rest density in the volume sum."""
     acc = 0.0
     if ti.static(volume):
-        acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fp.rho0)
+        acc = _neighbour_sum(xi, f3, f1, cs, g, k, volume, fluid.rho0)
     else:
         acc = _density_and_list(i, xi, f3, f1, cs, g, k, nbr, nn)
-    return _boundary_density(acc, xi, fp, volume, g, k, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs,
-                             use_ww, sdf, si, zt, wp)
+    return _boundary_density(acc, xi, fluid, volume, g, k, use_bp, virtual3, virtual1, virtual_cells,
+                             use_mp, mirror3, mirror1, mirror_cells, use_ww, sdf, sdf_grid, wall_tables, wall)
 
 
 @ti.func
-def _boundary_density(fluid_sum: ti.f32, xi: vec3, fp: ti.template(), volume: ti.template(), g: ti.template(),
+def _boundary_density(fluid_sum: ti.f32, xi: vec3, fluid: ti.template(), volume: ti.template(), g: ti.template(),
                       k: ti.template(),
-                      use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
-                      use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-                      use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
-                      wp: ti.template()) -> ti.f32:
+                      use_bp: ti.template(), virtual3: ti.template(), virtual1: ti.template(),
+                      virtual_cells: ti.template(),
+                      use_mp: ti.template(), mirror3: ti.template(), mirror1: ti.template(),
+                      mirror_cells: ti.template(),
+                      use_ww: ti.template(), sdf: ti.template(), sdf_grid: ti.template(), wall_tables: ti.template(),
+                      wall: ti.template()) -> ti.f32:
     """``fluid_sum`` plus the boundary methods' share of the density (or, with ``volume``, of the
     Shepard sum)."""
     acc = fluid_sum
-    scale = 1.0 / fp.rho0 if ti.static(volume) else 1.0
+    scale = 1.0 / fluid.rho0 if ti.static(volume) else 1.0
     if ti.static(use_bp):
-        acc += _neighbour_sum(xi, b3, b1, bcs, g, k, False, fp.rho0) * scale
+        acc += _neighbour_sum(xi, virtual3, virtual1, virtual_cells, g, k, False, fluid.rho0) * scale
     if ti.static(use_mp):
-        acc += _neighbour_sum(xi, m3, m1, mcs, g, k, False, fp.rho0) * scale
+        acc += _neighbour_sum(xi, mirror3, mirror1, mirror_cells, g, k, False, fluid.rho0) * scale
     if ti.static(use_ww):
-        acc += fp.rho0 * ztable(zt, wp, ZR, sdf_value(sdf, si, xi)) * scale
+        acc += fluid.rho0 * ztable(wall_tables, wall, ZR, sdf_value(sdf, sdf_grid, xi)) * scale
     return acc
 
 
 @ti.func
-def _store_density(i: ti.i32, rho: ti.f32, f3: ti.template(), f1: ti.template(), fp: ti.template(),
+def _store_density(i: ti.i32, rho: ti.f32, f3: ti.template(), f1: ti.template(), fluid: ti.template(),
                    eos: ti.template(), aux: ti.template()):
     f1[DENSITY, i] = rho
     if ti.static(eos):
-        pr = _eos(rho, fp)
+        pr = _eos(rho, fluid)
         f1[PRESSURE, i] = pr
         aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], rho, pr)
 
@@ -294,9 +302,9 @@ def _pass_constants(grid: ti.template(), u: ti.template()):
 @ti.kernel
 def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                   by_cell: ti.template(), eos: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
-                  use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
-                  use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
-                  use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+                  use_bp: ti.template(), virtual3: ND3, virtual1: ND1, virtual_cells: IDX,
+                  use_mp: ti.template(), mirror3: ND3, mirror1: ND1, mirror_cells: IDX,
+                  use_ww: ti.template(), sdf: SDF3, wall_tables: ZTAB):
     """rho_i (eq. 6) into the DENSITY row, and with ``eos`` the pressure (eq. 9 or 10).
 
     ``by_cell`` (the CPU): the first agent of each cell does all the cell's agents, which share
@@ -314,7 +322,7 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
     force pass."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g, k, fp, si, wp = _pass_constants(grid, u)
+        g, k, fluid, sdf_grid, wall = _pass_constants(grid, u)
         first, last = i, i + 1
         if ti.static(by_cell):
             c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
@@ -326,36 +334,39 @@ def _density_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, se
                     for l in range(LANES):
                         a = base + l
                         if a < last:
-                            rho = _boundary_density(acc[l], f3[POS, a], fp, False, g, k, use_bp, b3, b1, bcs,
-                                                    use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
-                            _store_density(a, rho, f3, f1, fp, eos, aux)
+                            rho = _boundary_density(acc[l], f3[POS, a], fluid, False, g, k,
+                                                    use_bp, virtual3, virtual1, virtual_cells,
+                                                    use_mp, mirror3, mirror1, mirror_cells,
+                                                    use_ww, sdf, sdf_grid, wall_tables, wall)
+                            _store_density(a, rho, f3, f1, fluid, eos, aux)
                     base += LANES
                 last = i    # done
         for a in range(first, last):
-            rho = _total(a, f3[POS, a], f3, f1, cs, g, k, fp, False, nbr, nn, use_bp, b3, b1, bcs,
-                         use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
-            _store_density(a, rho, f3, f1, fp, eos, aux)
+            rho = _total(a, f3[POS, a], f3, f1, cs, g, k, fluid, False, nbr, nn,
+                         use_bp, virtual3, virtual1, virtual_cells, use_mp, mirror3, mirror1, mirror_cells,
+                         use_ww, sdf, sdf_grid, wall_tables, wall)
+            _store_density(a, rho, f3, f1, fluid, eos, aux)
 
 
 @cached
 @ti.kernel
 def _shepard_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
                   out: ti.types.ndarray(dtype=ti.f32, ndim=1), nbr: NBR, nn: IDX, aux: AUX,
-                  use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
-                  use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
-                  use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+                  use_bp: ti.template(), virtual3: ND3, virtual1: ND1, virtual_cells: IDX,
+                  use_mp: ti.template(), mirror3: ND3, mirror1: ND1, mirror_cells: IDX,
+                  use_ww: ti.template(), sdf: SDF3, wall_tables: ZTAB):
     """Shepard normalisation (ISO report section 2.1): rho_i / sum_j (m_j / rho_j) W_ij with the raw
     summation densities of this step, then the pressure."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
-        vol = _total(i, f3[POS, i], f3, f1, cs, g, k, fp, True, nbr, nn, use_bp, b3, b1, bcs,
-                     use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+        g, k, fluid, sdf_grid, wall = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
+        vol = _total(i, f3[POS, i], f3, f1, cs, g, k, fluid, True, nbr, nn, use_bp, virtual3, virtual1, virtual_cells,
+                     use_mp, mirror3, mirror1, mirror_cells, use_ww, sdf, sdf_grid, wall_tables, wall)
         out[i] = f1[DENSITY, i] / vol if vol > 1e-6 else f1[DENSITY, i]
     ti.loop_config(serialize=serial)
     for i in range(n):
-        fp = fluid_params(u)
-        pr = _eos(out[i], fp)
+        fluid = fluid_params(u)
+        pr = _eos(out[i], fluid)
         f1[DENSITY, i] = out[i]
         f1[PRESSURE, i] = pr
         aux[i] = _aux(f3[POS, i], f3[VEL, i], f1[MASS, i], out[i], pr)
@@ -415,77 +426,78 @@ def _listed_pair_sums(xi: vec3, vi: vec3, pti: ti.f32, i: ti.i32, f3: ti.templat
 
 
 @ti.func
-def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, b3: ti.template(), b1: ti.template(),
-                   bcs: ti.template(), g: ti.template(), k: ti.template(), bp: ti.template()):
+def _boundary_sums(xi: vec3, vi: vec3, pti: ti.f32, virtual3: ti.template(), virtual1: ti.template(),
+                   virtual_cells: ti.template(), g: ti.template(), k: ti.template(), virtual: ti.template()):
     """Type-I boundary particles: mirrored (or zero) pressure, friction, eq. 7 repulsion."""
     ap = vec3(0.0)
     av = vec3(0.0)
     alj = vec3(0.0)
     c = cell_coord(xi, g)
-    rad = ti.max(k.h, bp.r0 if bp.lj else 0.0)
+    rad = ti.max(k.h, virtual.r0 if virtual.lj else 0.0)
     R = reach(rad, g)
-    r02 = bp.r0 * bp.r0
+    r02 = virtual.r0 * virtual.r0
     for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-        b, e = row_range(bcs, g, c, dy, dz, R)
+        b, e = row_range(virtual_cells, g, c, dy, dz, R)
         for j in range(b, e):
-            d = xi - b3[POS, j]
+            d = xi - virtual3[POS, j]
             r2 = d.dot(d)
             if 0.0 < r2 < k.h2:
                 rl = ti.sqrt(r2)
-                m = b1[MASS, j]
-                pb = pti if bp.mirror_pressure else 0.0
+                m = virtual1[MASS, j]
+                pb = pti if virtual.mirror_pressure else 0.0
                 ap += m * (pti + pb) * spiky_grad(d, rl, k)
-                av += (m / bp.rho0 * viscosity_lap(rl, k) * bp.friction) * (b3[VEL, j] - vi)
-            if bp.lj and 0.0 < r2 < r02:
+                av += (m / virtual.rho0 * viscosity_lap(rl, k) * virtual.friction) * (virtual3[VEL, j] - vi)
+            if virtual.lj and 0.0 < r2 < r02:
                 # eq. 7: D ((r0/r)^12 - (r0/r)^4) x_ij / r^2, as an acceleration, with r >= r0/2
                 # (the force is capped there: an explicit step cannot resolve r^-13 any closer)
                 rc2 = ti.max(r2, 0.25 * r02)
                 q2 = r02 / rc2
                 q4 = q2 * q2
-                alj += bp.D * (q4 * q4 * q4 - q4) / ti.sqrt(rc2 * r2) * d
+                alj += virtual.D * (q4 * q4 * q4 - q4) / ti.sqrt(rc2 * r2) * d
     return ap, av, alj
 
 
 @ti.func
 def _force_finish(i: ti.i32, xi: vec3, vi: vec3, rhoi: ti.f32, pti: ti.f32, ap: vec3, av: vec3, f3: ti.template(),
-                  u: ti.template(), g: ti.template(), k: ti.template(), fp: ti.template(), bp: ti.template(),
-                  use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
-                  use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-                  use_ww: ti.template(), sdf: ti.template(), si: ti.template(), zt: ti.template(),
-                  wp: ti.template()):
+                  u: ti.template(), g: ti.template(), k: ti.template(), fluid: ti.template(), virtual: ti.template(),
+                  use_bp: ti.template(), virtual3: ti.template(), virtual1: ti.template(), virtual_cells: ti.template(),
+                  use_mp: ti.template(), mirror3: ti.template(), mirror1: ti.template(), mirror_cells: ti.template(),
+                  use_ww: ti.template(), sdf: ti.template(), sdf_grid: ti.template(), wall_tables: ti.template(),
+                  wall: ti.template()):
     """The boundary methods' terms, then eq. 8 and eq. 11/12 as accelerations."""
     extra = vec3(0.0)
     if ti.static(use_bp):
-        bap, bav, blj = _boundary_sums(xi, vi, pti, b3, b1, bcs, g, k, bp)
+        bap, bav, blj = _boundary_sums(xi, vi, pti, virtual3, virtual1, virtual_cells, g, k, virtual)
         ap += bap
         av += bav
         extra += blj
     if ti.static(use_mp):
-        map_, mav = _pair_sums(xi, vi, pti, i, False, m3, m1, mcs, g, k)
+        map_, mav = _pair_sums(xi, vi, pti, i, False, mirror3, mirror1, mirror_cells, g, k)
         ap += map_
         av += mav
     if ti.static(use_ww):
-        phi, nrm = sdf_value_normal(sdf, si, xi)
-        if phi < wp.dmax:
+        phi, nrm = sdf_value_normal(sdf, sdf_grid, xi)
+        if phi < wall.dmax:
             # wall particles lie along -n: the spiky-gradient sum points along -n
-            if wp.pgrad:
-                ap -= 2.0 * pti * fp.rho0 * ztable(zt, wp, ZG, phi) * nrm
-            av -= ztable(zt, wp, ZV, phi) * wp.friction * vi
-    f3[ACC, i] += -u[U.gradient_factor] * ap + (fp.mu / rhoi) * av + extra
+            if wall.pgrad:
+                ap -= 2.0 * pti * fluid.rho0 * ztable(wall_tables, wall, ZG, phi) * nrm
+            av -= ztable(wall_tables, wall, ZV, phi) * wall.friction * vi
+    f3[ACC, i] += -u[U.gradient_factor] * ap + (fluid.mu / rhoi) * av + extra
 
 
 @cached
 @ti.kernel
 def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, serial: ti.template(),
-                by_cell: ti.template(), nbr: NBR, nn: IDX, aux: AUX, use_bp: ti.template(), b3: ND3, b1: ND1,
-                bcs: IDX, use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
-                use_ww: ti.template(), sdf: SDF3, zt: ZTAB):
+                by_cell: ti.template(), nbr: NBR, nn: IDX, aux: AUX,
+                use_bp: ti.template(), virtual3: ND3, virtual1: ND1, virtual_cells: IDX,
+                use_mp: ti.template(), mirror3: ND3, mirror1: ND1, mirror_cells: IDX,
+                use_ww: ti.template(), sdf: SDF3, wall_tables: ZTAB):
     """Pressure (eq. 8) and viscosity (eqs. 11, 12) over the neighbours the density pass
     recorded in ``nbr`` (laid out as ``by_cell`` says: see :func:`_density_pass`)."""
-    bp = boundary_params(u)  # outside the loop: in registers it made type I walls 2x slower (measured)
+    virtual = boundary_params(u)  # outside the loop: in registers it made type I walls 2x slower (measured)
     ti.loop_config(serialize=serial)
     for i in range(n):
-        g, k, fp, si, wp = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
+        g, k, fluid, sdf_grid, wall = _pass_constants(grid, u)  # per agent, into registers (see _density_pass)
         first, last = i, i + 1
         if ti.static(by_cell):
             _c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
@@ -508,8 +520,10 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
                                 av = vec3(S[6, l], S[7, l], S[8, l])
                             else:   # more candidates than the row holds (a compressed spot)
                                 ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
-                            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1,
-                                          bcs, use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+                            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fluid, virtual,
+                                          use_bp, virtual3, virtual1, virtual_cells,
+                                          use_mp, mirror3, mirror1, mirror_cells,
+                                          use_ww, sdf, sdf_grid, wall_tables, wall)
                     base += LANES
                 last = i    # done
         for a in range(first, last):
@@ -522,8 +536,9 @@ def _force_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, seri
                 ap, av = _listed_pair_sums(xa, va, pta, a, f3, aux, k, nbr, cnt)
             else:   # more neighbours than the list holds (a compressed spot): scan the cells
                 ap, av = _pair_sums(xa, va, pta, a, True, f3, f1, cs, g, k)
-            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fp, bp, use_bp, b3, b1, bcs,
-                          use_mp, m3, m1, mcs, use_ww, sdf, si, zt, wp)
+            _force_finish(a, xa, va, rhoa, pta, ap, av, f3, u, g, k, fluid, virtual,
+                          use_bp, virtual3, virtual1, virtual_cells, use_mp, mirror3, mirror1, mirror_cells,
+                          use_ww, sdf, sdf_grid, wall_tables, wall)
 
 
 _DUMMY: dict = {}

@@ -22,13 +22,13 @@ from ...launch import cached
 @ti.kernel
 def _collide(f3: ND3, n: ti.i32, sdf: SDF3, u: ti.types.ndarray(dtype=ti.f32, ndim=1), margin: ti.f32,
              restitution: ti.f32, friction: ti.f32, serial: ti.template()):
-    si = sdf_info(u, U.sdf)
+    sdf_grid = sdf_info(u, U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
-        phi = sdf_value(sdf, si, x)
+        phi = sdf_value(sdf, sdf_grid, x)
         if phi < margin:
-            nrm = sdf_normal(sdf, si, x)
+            nrm = sdf_normal(sdf, sdf_grid, x)
             x += (margin - phi) * nrm
             v = f3[VEL, i]
             vn = v.dot(nrm)

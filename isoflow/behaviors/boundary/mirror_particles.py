@@ -62,7 +62,7 @@ def _wall(planes: ti.template(), p: ti.i32, x: ti.math.vec3, pad: ti.f32):
 @cached
 @ti.kernel
 def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, cutoff: ti.f32,
-                  m3: ND3, m1: ND1, mi: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
+                  mirror3: ND3, mirror1: ND1, mirror_ids: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
                   serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(n):
@@ -72,19 +72,19 @@ def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, 
             d, nrm, covered = _wall(planes, p, x, cutoff)
             if 0.0 <= d < cutoff and covered and k < per:
                 slot = per * i + k
-                m3[POS, slot] = x - 2.0 * d * nrm
+                mirror3[POS, slot] = x - 2.0 * d * nrm
                 v = f3[VEL, i]
-                m3[VEL, slot] = -v if no_slip else v - 2.0 * v.dot(nrm) * nrm
-                m1[MASS, slot] = f1[MASS, i]
-                m1[AGE, slot] = 0.0
-                m1[LIFETIME, slot] = 1.0
-                mi[src_row, slot] = i
-                mi[ID, slot] = slot
+                mirror3[VEL, slot] = -v if no_slip else v - 2.0 * v.dot(nrm) * nrm
+                mirror1[MASS, slot] = f1[MASS, i]
+                mirror1[AGE, slot] = 0.0
+                mirror1[LIFETIME, slot] = 1.0
+                mirror_ids[src_row, slot] = i
+                mirror_ids[ID, slot] = slot
                 k += 1
         for q in range(k, per):
             slot = per * i + q
-            m1[AGE, slot] = 0.0
-            m1[LIFETIME, slot] = -1.0   # dead: dropped by the binning
+            mirror1[AGE, slot] = 0.0
+            mirror1[LIFETIME, slot] = -1.0   # dead: dropped by the binning
 
 
 @cached
@@ -129,12 +129,12 @@ def _project(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, dmin: ti.f32, 
 
 @cached
 @ti.kernel
-def _copy_state(f1: ND1, m1: ND1, mi: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
+def _copy_state(f1: ND1, mirror1: ND1, mirror_ids: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
     ti.loop_config(serialize=serial)
     for j in range(n):
-        i = mi[src_row, j]
-        m1[DENSITY, j] = f1[DENSITY, i]
-        m1[PRESSURE, j] = f1[PRESSURE, i]
+        i = mirror_ids[src_row, j]
+        mirror1[DENSITY, j] = f1[DENSITY, i]
+        mirror1[PRESSURE, j] = f1[PRESSURE, i]
 
 
 class MirrorParticles(FluidBoundary):

@@ -60,13 +60,13 @@ NZ = 64
 def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32, serial: ti.template()):
     """Eq. 18 integrated over the step: x += (d - phi) n, and the velocity into the wall, at
     most (d - phi) / dt, is taken away (never added: see the module docstring)."""
-    si = sdf_info(u, FLUID_U.sdf)
+    sdf_grid = sdf_info(u, FLUID_U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
-        phi = sdf_value(sdf, si, x)
+        phi = sdf_value(sdf, sdf_grid, x)
         if phi < d:
-            nrm = sdf_normal(sdf, si, x)
+            nrm = sdf_normal(sdf, sdf_grid, x)
             f3[POS, i] = x + (d - phi) * nrm
             v = f3[VEL, i]
             vn = v.dot(nrm)
