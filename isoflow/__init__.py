@@ -13,7 +13,7 @@ _os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 from .backend import init  # noqa: E402
 from .errors import (GeometryError, IsoflowError, ParamError, PresetError, RenderError, SimulationBlowUp,
                      SketchError)
-from .params import Param
+from .params import Param, link
 from .space import GridSpace
 from .stage import Stage
 from .sketch import Sketch
@@ -22,5 +22,5 @@ from . import behaviors
 
 __version__ = "0.1.0"
 
-__all__ = ["init", "Param", "Sketch", "Stage", "Swarm", "GridSpace", "behaviors", "IsoflowError", "ParamError",
+__all__ = ["init", "Param", "link", "Sketch", "Stage", "Swarm", "GridSpace", "behaviors", "IsoflowError", "ParamError",
            "PresetError", "SketchError", "GeometryError", "RenderError", "SimulationBlowUp"]

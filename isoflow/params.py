@@ -287,14 +287,28 @@ def with_params_doc(doc: str | None, params: dict[str, Param]) -> str:
 class Bound:
     """Marks a value read from a sketch's Param so that behaviors can follow it.
 
-    ``b.Fluid(stiffness=self.stiffness)`` inside ``setup()`` links the fluid's
-    stiffness to the sketch's: when the sketch parameter changes (live window,
-    preset), the behavior follows without a rebuild.
+    The one rule of linking: a sketch Param read as ``self.<name>`` inside the sketch and given
+    *unchanged* to a behavior parameter, as a constructor keyword (``b.Fluid(stiffness=self.stiffness)``)
+    or by assignment (``fluid.stiffness = self.stiffness``), links the two: when the sketch
+    parameter changes (live window, preset, OSC), the behavior follows without a rebuild.
+    Anything computed from it is a copy taken once: ``float(self.x)``, ``2 * self.x``,
+    ``self.x + 1``. :func:`link` says "linked" in the code and refuses a value that cannot link;
+    ``Sketch.linked(name)`` lists what follows a sketch parameter.
     """
 
     __slots__ = ()
     owner: Any
     param_name: str
+
+
+def link(value: Any) -> Any:
+    """``value``, which must be a sketch Param read as ``self.<name>``: the behavior parameter it is
+    given to follows that sketch parameter (see :class:`Bound` for the rule). A plain value
+    (a number, ``float(self.x)``, ``2 * self.x``) raises :class:`ParamError`: it would be a copy."""
+    if not isinstance(value, Bound):
+        raise ParamError(f"link({_fmt(value)}): only a sketch parameter read as self.<name> can be linked "
+                         f"(this is {_kind_of(value)}, a copy); pass self.<name> itself")
+    return value
 
 
 def _bound_type(base: type) -> type:

@@ -138,8 +138,9 @@ class Source:
         self.used: set[str] = set()
 
 
-def targets(sketch, phase: str) -> dict[str, tuple[Any, str, Param]]:
-    """Every settable key path of ``sketch`` for ``phase`` ('before' or 'after' setup)."""
+def targets(sketch, phase: str, short: bool = False) -> dict[str, tuple[Any, str, Param]]:
+    """Every settable key path of ``sketch`` for ``phase`` ('before' or 'after' setup); with
+    ``short``, also the ``<swarm>.<param>`` forms of :func:`short_keys`."""
     out: dict[str, tuple[Any, str, Param]] = {}
     if phase == "before":
         for name, p in type(sketch).params().items():
@@ -156,7 +157,37 @@ def targets(sketch, phase: str) -> dict[str, tuple[Any, str, Param]]:
         for b in s.behaviors:
             for name, p in b.params().items():
                 out[f"{s.name}.{b.name}.{name}"] = (b, name, p)
+    if short:
+        for key, full in short_keys(sketch)[0].items():
+            out.setdefault(key, out[full])
     return out
+
+
+def short_keys(sketch) -> tuple[dict[str, str], dict[str, list[str]]]:
+    """``<swarm>.<param>`` for each Param that exactly one behavior of the swarm declares, so
+    that ``fluid.viscosity`` (or ``[fluid]`` with ``viscosity = ...`` in a preset) is
+    ``fluid.fluid.viscosity``: (short key -> full key, short key -> the full keys when several
+    behaviors declare it). The full key stays the one ``isoflow params`` and saved presets write;
+    a short key that names a table (``render``, ``camera``, ...) or a swarm's behavior is not made."""
+    found: dict[str, list[str]] = {}
+    for s in sketch.stage.swarms.values():
+        names = set(s.behaviors.names())
+        for b in s.behaviors:
+            for name in b.params():
+                if name not in names:
+                    found.setdefault(f"{s.name}.{name}", []).append(f"{s.name}.{b.name}.{name}")
+    reserved = {"render", "camera", "sim", "shader"}
+    unique = {k: v[0] for k, v in found.items() if len(v) == 1 and k.split(".", 1)[0] not in reserved}
+    return unique, {k: v for k, v in found.items() if len(v) > 1}
+
+
+def _unknown_key(sketch, key: str, source: str, valid) -> PresetError:
+    """The error for a key no parameter has: the closest keys, or the full keys of an ambiguous short one."""
+    several = short_keys(sketch)[1].get(key)
+    if several:
+        return PresetError(f"{source}: {key!r} is a parameter of several behaviors of swarm "
+                           f"{key.split('.', 1)[0]!r}; write one of {', '.join(repr(k) for k in several)}")
+    return PresetError(f"{source}: unknown key {key!r}; {did_you_mean(key, valid)}")
 
 
 def shader_uniforms(sketch):
@@ -202,7 +233,7 @@ def apply(sketch, sources: list[Source], phase: str) -> None:
                 _apply_one(src, key, tg[key])
             continue
         keys = [k for k in src.values if "." in k]
-        tg = targets(sketch, "after")
+        tg = targets(sketch, "after", short=True)
         for key in [k for k in keys if not k.startswith("shader.")]:
             if key in tg:
                 _apply_one(src, key, tg[key])
@@ -230,7 +261,10 @@ def target(sketch, key: str, source: str):
     :class:`PresetError` naming ``source`` and the closest valid keys."""
     tg = {**targets(sketch, "before"), **targets(sketch, "after")}
     if key not in tg:
-        raise PresetError(f"{source}: unknown key {key!r}; {did_you_mean(key, tg)}")
+        short = targets(sketch, "after", short=True)
+        if key not in short:
+            raise _unknown_key(sketch, key, source, tg)
+        return short[key]
     return tg[key]
 
 
@@ -285,7 +319,7 @@ def check_all_used(sketch, sources: list[Source]) -> None:
             continue
         for key in src.values:
             if key not in src.used:
-                raise PresetError(f"{src.name}: unknown key {key!r}; {did_you_mean(key, valid)}")
+                raise _unknown_key(sketch, key, src.name, valid)
 
 
 def current_values(sketch) -> dict[str, Any]:

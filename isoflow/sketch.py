@@ -20,8 +20,11 @@ Parameters declared with :class:`~isoflow.params.Param` are addressable from pre
 and ``--set`` by their name (``stiffness``); behaviors' parameters as
 ``swarm.behavior.param`` (``fluid.fluid.viscosity``); settings as ``render.*``,
 ``camera.*``, ``sim.*`` and the current shader's uniforms as ``shader.*``.
-A sketch parameter passed to a behavior in ``setup()`` stays linked to it: when
-the sketch parameter changes (a slider in the live window), the behavior follows.
+A sketch parameter passed unchanged to a behavior (``b.Fluid(stiffness=self.stiffness)``, or
+``isoflow.link(self.stiffness)`` to say so) stays linked to it: when the sketch parameter changes
+(a slider in the live window), the behavior follows; ``float(self.stiffness)`` or any value computed
+from it is a copy (the rule: :class:`isoflow.params.Bound`). A behavior's parameter is also
+addressable as ``swarm.param`` when only one behavior of the swarm has it (``fluid.viscosity``).
 
 Each frame: ``draw(frame)`` runs (it may move things, change parameters and says
 what to draw; if not overridden every swarm is drawn with ``render.shader``),
