@@ -77,8 +77,8 @@ class UniformLayout:
                                      f"({', '.join(params)}) nor a Derived entry")
                 name, what = e, params[e]
                 width = what.length if what.kind == "vec" else 1
-            if name in self._entries or hasattr(type(self), name):
-                raise ValueError(f"uniform layout of {self._owner}: entry {name!r} is given twice or "
+            if name in self._entries or name.startswith("_") or hasattr(type(self), name):
+                raise ValueError(f"uniform layout of {self._owner}: entry {name!r} is given twice, starts with _ or "
                                  f"hides a method of the layout")
             self._entries[name] = (off, width, what)
             setattr(self, name, off)
@@ -104,50 +104,73 @@ class UniformLayout:
     def width(self, name: str) -> int:
         return self._entries[name][1]
 
-    def encode(self, name: str, value) -> list[float]:
-        """``value`` of entry ``name`` as the block's floats (checked against the entry's width)."""
-        _off, width, what = self._entries[name]
-        kind = getattr(what, "kind", None)
-        if kind == "str":
-            vals = [float(what.choices.index(value))]
-        elif kind == "bool":
-            vals = [1.0 if value else 0.0]
-        elif kind in ("float", "int"):
-            vals = [float(value)]
-        else:
-            vals = [float(v) for v in np.ravel(np.asarray(value, np.float64))]
-        if len(vals) != width:
-            raise ValueError(f"uniform {self._owner}.{name}: {len(vals)} values for {width} slots")
-        return vals
-
     def put(self, uniforms: Uniforms, **values) -> None:
-        """Write entries by name: ``U.put(u, mirror_friction=2.0)``."""
+        """Write entries by name: ``U.put(u, mirror_friction=2.0)`` (a choice as its index, a
+        bool as 0 or 1, a vector's components in order)."""
         host = uniforms.host
         for name, v in values.items():
-            if name not in self._entries:
+            entry = self._entries.get(name)
+            if entry is None:
                 from .params import did_you_mean
                 raise KeyError(f"uniform layout of {self._owner} has no entry {name!r}; "
                                f"{did_you_mean(name, self._entries)}")
-            off, width, _ = self._entries[name]
-            host[off:off + width] = self.encode(name, v)
+            off, width, what = entry
+            if getattr(what, "kind", None) == "str":
+                v = what.choices.index(v)
+            if width == 1:
+                host[off] = v
+            else:
+                vals = np.asarray(v, np.float64).ravel()
+                if vals.size != width:
+                    raise ValueError(f"uniform {self._owner}.{name}: {vals.size} values for {width} slots")
+                host[off:off + width] = vals
 
     def pack(self, uniforms: Uniforms, owner, **derived) -> None:
         """Write every Param entry from ``owner``'s values and every Derived entry of the owner
-        (those without a ``writer``) from ``derived``; an entry left out is an error."""
-        from .params import Param
+        (those without a ``writer``) from ``derived``; an entry left out is an error.
+
+        Runs every substep for the fluid: a plan made once, one store per entry (~2 us for
+        the fluid's block, against ~10 us through :meth:`put`)."""
+        plan = self.__dict__.get("_plan")
+        if plan is None:
+            plan = self._plan = self._make_plan()
+        params, own = plan
+        host = uniforms.host
         values = owner.param_values()
-        own = {}
-        for name, (_off, _w, what) in self._entries.items():
-            if isinstance(what, Param):
-                own[name] = values[name]
-            elif not what.writer:
-                if name not in derived:
-                    raise KeyError(f"uniform layout of {self._owner}: derived entry {name!r} not given to pack()")
-                own[name] = derived.pop(name)
-        if derived:
-            raise KeyError(f"uniform layout of {self._owner}: pack() given {', '.join(derived)}, which are not "
+        for name, off, width, kind, choices in params:
+            v = values[name]
+            if kind == "str":
+                host[off] = choices.index(v)
+            elif kind == "bool":
+                host[off] = 1.0 if v else 0.0
+            elif width == 1:
+                host[off] = v
+            else:
+                host[off:off + width] = v
+        for name, off, width in own:
+            if name not in derived:
+                raise KeyError(f"uniform layout of {self._owner}: derived entry {name!r} not given to pack()")
+            v = derived[name]
+            if width == 1:
+                host[off] = v
+            elif len(v) != width:
+                raise ValueError(f"uniform {self._owner}.{name}: {len(v)} values for {width} slots")
+            else:
+                host[off:off + width] = v
+        if len(derived) != len(own):
+            extra = sorted(set(derived) - {name for name, _o, _w in own})
+            raise KeyError(f"uniform layout of {self._owner}: pack() given {', '.join(extra)}, which are not "
                            f"its own derived entries")
-        self.put(uniforms, **own)
+
+    def _make_plan(self):
+        from .params import Param
+        params, own = [], []
+        for name, (off, width, what) in self._entries.items():
+            if isinstance(what, Param):
+                params.append((name, off, width, what.kind, what.choices))
+            elif not what.writer:
+                own.append((name, off, width))
+        return tuple(params), tuple(own)
 
     def describe(self) -> list[tuple[str, int, int, str]]:
         """(name, offset, width, what) rows: the block's documentation."""
