@@ -1,9 +1,9 @@
-"""Signed distance fields on the device: the distance function of seed section 6.1.1.
+"""Signed distance fields on the device: the distance function of the ISO report's section 6.1.1.
 
 A field phi is sampled on grid nodes ``origin + cell * (i, j, k)``; phi > 0 in
 free space (where agents may be), < 0 in solids. Kernels interpolate it
 trilinearly (:func:`sdf_value`) and take normals from its gradient
-(:func:`sdf_normal`), as the seed proposes: "the normal vectors of the
+(:func:`sdf_normal`), as the ISO report proposes: "the normal vectors of the
 boundaries can be obtained by calculating the gradient vectors". The grid's
 placement travels in a uniform block (:func:`sdf_info`, 8 floats written by
 :func:`sdf_info_values`), the values in an ndarray (:class:`DistanceGrid`).

@@ -1,11 +1,11 @@
 """Shapes: the primitives' exact signed distances, planar walls, surface samples; the conventions.
 
-This is the layer the three boundary methods of the seed stand on: virtual
+This is the layer the three boundary methods of the ISO report stand on: virtual
 particles of type I sampled on the walls (section 2.1.3), mirror particles of
 type II reflected in planar walls (sections 2.1.3 and 4.1.3: up to 3 mirrors per
 agent in a corner), and Harada's wall weight functions, which look up a
 precomputed *distance function* and take the wall normals from its gradient
-(section 6.1.1). The seed's jar (appendix 7.1.1: ``JarLength = 6``,
+(section 6.1.1). The ISO report's jar (appendix 7.1.1: ``JarLength = 6``,
 ``JarHeight = 3``, ``GroundLeftCorner = (0, 0, 0)``) is ``Jar(6, 3)``.
 
 Conventions
@@ -42,7 +42,7 @@ rx, then about world y by ry, then about world z by rz (``R = Rz @ Ry @ Rx``,
 scipy's extrinsic ``"xyz"``); or a proper 3x3 rotation matrix. Rotation is about
 the anchor. :class:`Mesh` uses the same order with an explicit ``translate``.
 
-Example (the seed's jar with a ball in it, for the three boundary methods)::
+Example (the ISO report's jar with a ball in it, for the three boundary methods)::
 
     b = Boundaries(containers=[Jar(6, 3)], colliders=[Sphere(0.8, (3, 1, 3))])
     phi = b.distance(x)                       # exact free-space distance, > 0 in fluid
@@ -540,10 +540,10 @@ class Box(Shape):
 
 
 class Jar(Shape):
-    """The seed's open-top jar (appendix 7.1.1): a floor of side ``length`` (a number, or
+    """The ISO report's open-top jar (appendix 7.1.1): a floor of side ``length`` (a number, or
     ``(length_x, length_z)`` for a rectangular floor) at ``y = corner.y``, spanning
     ``corner.x .. corner.x + length_x`` and ``corner.z .. corner.z + length_z``, with walls of
-    ``height``. ``Jar(6, 3)`` is the seed's jar (``JarLength 6, JarHeight 3,
+    ``height``. ``Jar(6, 3)`` is the ISO report's jar (``JarLength 6, JarHeight 3,
     GroundLeftCorner (0, 0, 0)``), rotations turn about the corner.
 
     Interior (where the fluid is): the prism above the floor inside the walls, **extended

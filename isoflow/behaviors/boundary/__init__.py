@@ -1,4 +1,4 @@
-"""Boundaries of the fluid (seed sections 2.1.3, 4.1.3, 5.1.1, 6.1).
+"""Boundaries of the fluid (ISO report sections 2.1.3, 4.1.3, 5.1.1, 6.1).
 
 * the shapes they act on live in :mod:`isoflow.geometry` (exact signed distances,
   the free-space field ``phi``, its SDF grid with a disk cache, planar walls,

@@ -3,7 +3,7 @@
 After each step, an agent closer than ``margin`` to the boundary (phi < margin
 on the signed distance grid) is moved back to phi = margin along the normal;
 its velocity into the wall is reflected with ``restitution`` and its tangential
-velocity scaled by ``1 - friction``. This is a constraint, not SPH: the seed's
+velocity scaled by ``1 - friction``. This is a constraint, not SPH: the ISO report's
 three fluid methods are :mod:`virtual_particles`, :mod:`mirror_particles` and
 :mod:`wall_weight`.
 """
@@ -11,10 +11,9 @@ import taichi as ti
 
 from ...params import Param
 from ...swarm import ND3, POS, VEL
-from ...uniforms import Uniforms
+from ...uniforms import Derived, UniformLayout, Uniforms
 from ..base import Behavior
 from ...geometry.device import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
-from ..fluid import U_SDF
 from .common import as_boundaries, geometry_of
 from ...launch import cached
 
@@ -23,13 +22,13 @@ from ...launch import cached
 @ti.kernel
 def _collide(f3: ND3, n: ti.i32, sdf: SDF3, u: ti.types.ndarray(dtype=ti.f32, ndim=1), margin: ti.f32,
              restitution: ti.f32, friction: ti.f32, serial: ti.template()):
-    si = sdf_info(u, U_SDF)
+    sdf_grid = sdf_info(u, U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
-        phi = sdf_value(sdf, si, x)
+        phi = sdf_value(sdf, sdf_grid, x)
         if phi < margin:
-            nrm = sdf_normal(sdf, si, x)
+            nrm = sdf_normal(sdf, sdf_grid, x)
             x += (margin - phi) * nrm
             v = f3[VEL, i]
             vn = v.dot(nrm)
@@ -57,7 +56,7 @@ class Collide(Behavior):
         self.geometry = as_boundaries(geometry)
         self._sdf = None
         self._key = None
-        self._u = Uniforms(48)
+        self._u = Uniforms(U)
 
     def _geometry(self):
         return geometry_of(self)
@@ -67,8 +66,12 @@ class Collide(Behavior):
         if self._key != self.cell:
             grid = DistanceGrid.of(self._geometry().sdf_grid(self.cell, margin=4 * self.cell))
             self._sdf = grid.device
-            self._u.set(U_SDF, grid.info())
+            U.put(self._u, sdf=grid.info())
             self._key = self.cell
         s = self.swarm
         _collide(s.f3, s.n, self._sdf, self._u.sync(), self.margin, self.restitution, self.friction,
                  backend.serial(s.n))
+
+
+#: Collide's uniform block: the distance grid's placement (its Params travel as kernel arguments)
+U = UniformLayout(Collide, [Derived("sdf", 8, "signed distance grid: origin (3), cell, 1/cell, dims (3)")], size=8)

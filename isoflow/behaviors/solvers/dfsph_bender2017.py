@@ -66,7 +66,7 @@ from ...params import Param
 from ...space import LANES, GridND, cell_group, cell_rows, grouped_by_cell, load_grid, reach
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...geometry.device import SDF3
-from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
+from ..fluid import U as FLUID_U, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
                              WALL_MIRROR, gather_chunk, gather_mirrors, heavy_block, serial)
 
@@ -102,7 +102,7 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
         rho += mr
         S += mS
         Q += mQ
-        cb += mc * u[U_MFRICTION] / u[U_RHO0]
+        cb += mc * u[FLUID_U.mirror_friction] / u[FLUID_U.rest_density]
     rho += rb
     S += gb
     # the walls push back with WALL_MIRROR k_i (see _kick): the diagonal of the solve is then
@@ -118,14 +118,14 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
         # the divergence solve's warm start (see _iteration): the impulse of the last step for
         # the agents compressing now (D rho / Dt > 0, not at a free surface), none for the others
         k0 = 0.0
-        if rho >= u[U_SURFACE] * u[U_RHO0] and div + gb.dot(f3[VEL, i]) > 0.0:
+        if rho >= u[U_SURFACE] * u[FLUID_U.rest_density] and div + gb.dot(f3[VEL, i]) > 0.0:
             k0 = warm * f1[kvrow, i] / dt
         kk[i] = k0
     acc = vec3(0.0)
     if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
-        rho0 = u[U_RHO0]
+        rho0 = u[FLUID_U.rest_density]
         vi = f3[VEL, i]
-        acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
+        acc = (u[FLUID_U.viscosity] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
         w3[i] = (u[U_XSPH] / rho0) * ax
     f3[ACC, i] = acc
     return cnt
@@ -152,7 +152,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     ti.loop_config(serialize=serial)
     for i in range(n):
         g = load_grid(grid)
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
         first, last = i, i + 1
         most = 0
@@ -219,7 +219,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
               mirrors: ti.template()):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
     (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     vi = f3[VEL, i]
     cnt = ti.min(nn[i], nbr.shape[1])
     b = bnd[i]
