@@ -26,7 +26,7 @@ def test_the_fluid_block_is_consecutive_from_its_params_and_fits_before_the_impl
     params = b.Fluid.params()
     for name in ("rest_density", "stiffness", "gamma", "eos", "clamp_pressure", "viscosity"):
         assert name in params and U.width(name) == 1
-    assert U.end <= U.block_size == fluid.U_SIZE <= incompressible.U_XSPH   # the solvers' values come after
+    assert U.end <= U.block_size == fluid.U_SIZE == incompressible.IMPLICIT_U.xsph   # the solvers' values come after
     # each boundary method's entries say who writes them
     docs = {name: doc for name, _o, _w, doc in U.describe()}
     assert docs["mirror_friction"].startswith("written by MirrorParticles")
@@ -120,3 +120,15 @@ def test_a_behavior_of_ones_own_reads_its_generated_block_in_a_kernel():
     st.step(0.1)
     v = s.get("vel")
     assert np.allclose(v[:, 1], 0.15) and np.allclose(v[:, [0, 2]], 0.0)   # a = 1.5 along y for 0.1 s
+
+
+def test_the_implicit_solvers_blocks_follow_the_fluids_without_overlap():
+    from isoflow.behaviors.solvers import dfsph_bender2017 as dfsph, pbf_macklin2013 as pbf
+    imp = incompressible.IMPLICIT_U
+    assert entries(imp)[0] == ("xsph", fluid.U_SIZE, 1)
+    for own in (dfsph.U, pbf.U):
+        rows = entries(own)
+        assert rows[0][1] == imp.end and own.end <= own.block_size == incompressible.U_SIZE
+        for (_, off, width), (_, nxt, _) in zip(rows, rows[1:]):
+            assert nxt == off + width
+    assert dfsph.U.names() == ["surface_density", "omega"]

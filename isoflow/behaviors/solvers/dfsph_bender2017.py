@@ -63,11 +63,12 @@ from ...kernels import coeffs_from, cubic_from
 from ...integrate import flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
+from ...uniforms import UniformLayout
 from ...space import LANES, GridND, cell_group, cell_rows, grouped_by_cell, load_grid, reach
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...geometry.device import SDF3
 from ..fluid import U as FLUID_U, UNI, ZTAB
-from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
+from .incompressible import (B4, F1, GW, IMPLICIT_U, NBR, STATS, U_SIZE, V3, ImplicitSolver, boundary_terms, gather,
                              WALL_MIRROR, gather_chunk, gather_mirrors, heavy_block, serial)
 
 vec3 = ti.math.vec3
@@ -75,11 +76,6 @@ vec4 = ti.math.vec4
 #: the f1 rows DFSPH adds to its swarm: the warm starts of the two solves (k, and k dt)
 ROW_KAPPA = "dfsph_kappa"
 ROW_KAPPA_V = "dfsph_kappa_v"
-#: the density (in rho0, walls included) below which an agent is at a free surface and the
-#: divergence solve leaves it alone (its deficient neighbourhood makes D rho / Dt meaningless)
-U_SURFACE = U_SOLVER
-#: the weight of the relaxed Jacobi update
-U_OMEGA = U_SOLVER + 1
 
 
 @ti.func
@@ -118,7 +114,7 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
         # the divergence solve's warm start (see _iteration): the impulse of the last step for
         # the agents compressing now (D rho / Dt > 0, not at a free surface), none for the others
         k0 = 0.0
-        if rho >= u[U_SURFACE] * u[FLUID_U.rest_density] and div + gb.dot(f3[VEL, i]) > 0.0:
+        if rho >= u[U.surface_density] * u[FLUID_U.rest_density] and div + gb.dot(f3[VEL, i]) > 0.0:
             k0 = warm * f1[kvrow, i] / dt
         kk[i] = k0
     acc = vec3(0.0)
@@ -126,7 +122,7 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
         rho0 = u[FLUID_U.rest_density]
         vi = f3[VEL, i]
         acc = (u[FLUID_U.viscosity] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
-        w3[i] = (u[U_XSPH] / rho0) * ax
+        w3[i] = (u[IMPLICIT_U.xsph] / rho0) * ax
     f3[ACC, i] = acc
     return cnt
 
@@ -153,7 +149,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     for i in range(n):
         g = load_grid(grid)
         k = coeffs_from(u, FLUID_U.kernel)
-        cw = cubic_from(u, U_CUBIC)
+        cw = cubic_from(u, IMPLICIT_U.cubic)
         first, last = i, i + 1
         most = 0
         if ti.static(by_cell):
@@ -238,7 +234,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
     r = 0.0
     if ti.static(density):
         r = f1[DENSITY, i] + dt * div - rho0
-    elif f1[DENSITY, i] >= u[U_SURFACE] * rho0:
+    elif f1[DENSITY, i] >= u[U.surface_density] * rho0:
         r = div * dt
     return r
 
@@ -269,7 +265,7 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
     for blk in range((n + block - 1) // block):
-        omega = u[U_OMEGA]
+        omega = u[U.omega]
         tot = 0.0
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors)
@@ -352,7 +348,7 @@ class DFSPH(ImplicitSolver):
     MIN_DIVERGENCE_ITERATIONS = 1
 
     def write_solver_uniforms(self, u) -> None:
-        u.set(U_SURFACE, [self.surface_density, self.omega])
+        U.pack(u, self)
 
     # -- the substep ---------------------------------------------------------------
     def begin(self, dt: float) -> None:
@@ -434,3 +430,9 @@ class DFSPH(ImplicitSolver):
             self._stats["converged"] = False
             self.unconverged += 1
         return it, err
+
+
+#: DFSPH's own uniforms: the free-surface density of the divergence solve (agents below it, in
+#: rho0 with the walls, are left alone: a deficient neighbourhood makes D rho / Dt meaningless)
+#: and the weight of the relaxed Jacobi update
+U = UniformLayout(DFSPH, ["surface_density", "omega"], start=IMPLICIT_U.end, size=U_SIZE)

@@ -69,7 +69,7 @@ from ...params import Param
 from ...geometry.device import sdf_info, sdf_value_normal
 from ...space import LANES, cell_coord, chunk_lanes, reach, row_span, vecL
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
-from ...uniforms import Uniforms
+from ...uniforms import Derived, UniformLayout, Uniforms
 from ..boundary.common import fluid_spacing
 from ..fluid import U as FLUID_U, UNI, ZV, boundary_slots, wall_params, ztable
 from ..solver import FluidSolver
@@ -79,11 +79,9 @@ vec4 = ti.math.vec4
 ivecL = ti.types.vector(LANES, ti.i32)
 #: the wall weight tables' rows of the cubic kernel: the wall's density share and its gradient
 ZC, ZCG = 3, 4
-#: the cubic spline's constants (1/h, and its scaled factors) in the uniform block
-U_CUBIC = 56
-#: the implicit solvers' uniforms after the fluid block of isoflow.behaviors.fluid
-U_XSPH = 48               # XSPH coefficient c
-U_SOLVER = 49             # the solver's own values from here
+#: the implicit solvers' uniform block: the fluid's entries (:data:`isoflow.behaviors.fluid.U`, at
+#: the same offsets, so the boundary methods write theirs by name), then :data:`IMPLICIT_U`, then
+#: each solver's own layout from ``IMPLICIT_U.end``
 U_SIZE = 64
 
 #: the share of the agent's own pressure the walls push back with (DFSPH: v_i -= dt c k_i g_b; PBF:
@@ -145,7 +143,7 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
                    msrc: ti.i32):
     """The walls' (rho_b, g_b, c_b) at ``xi`` (see the module docstring), each method one section."""
     rho0 = u[FLUID_U.rest_density]
-    cw = cubic_from(u, U_CUBIC)
+    cw = cubic_from(u, IMPLICIT_U.cubic)
     rho = 0.0
     gb = vec3(0.0)
     cb = 0.0
@@ -396,7 +394,7 @@ def xsph_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, ser
     ti.loop_config(serialize=serial)
     for i in range(n):
         k = coeffs_from(u, FLUID_U.kernel)
-        cw = cubic_from(u, U_CUBIC)
+        cw = cubic_from(u, IMPLICIT_U.cubic)
         xi, vi = f3[POS, i], f3[VEL, i]
         ax = vec3(0.0)
         for t in range(ti.min(nn[i], nbr.shape[1])):
@@ -407,7 +405,7 @@ def xsph_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, ser
             r2 = d.dot(d)
             if r2 < k.h2:
                 ax += (2.0 * f1[MASS, j] / (f1[DENSITY, i] + f1[DENSITY, j]) * cubic(r2, cw)) * (f3[VEL, j] - vi)
-        w[i] = u[U_XSPH] * ax
+        w[i] = u[IMPLICIT_U.xsph] * ax
     ti.loop_config(serialize=serial)
     for i in range(n):
         f3[VEL, i] += w[i]
@@ -532,17 +530,16 @@ class ImplicitSolver(FluidSolver):
         u = self.uniforms
         FLUID_U.put(u, kernel=coefficient_values(self.smoothing), rest_density=self.rest_density,
                     viscosity=self.viscosity, gradient_factor=1.0)
-        u.set(U_XSPH, [self.xsph])
         s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
         key = (round(s, 12), round(self.smoothing, 12))
         if key != getattr(self, "_ckey", None):
             self._cubic = cubic_values(self.smoothing, cubic_lattice_scale(s, self.smoothing))
             self._ckey = key
-        u.set(U_CUBIC, self._cubic)
+        IMPLICIT_U.pack(u, self, cubic=self._cubic)
         self.write_solver_uniforms(u)
 
     def write_solver_uniforms(self, u: Uniforms) -> None:
-        """The solver's own values at U_SOLVER and after."""
+        """The solver's own values (its layout, from ``IMPLICIT_U.end``)."""
 
     def _boundaries(self, dt: float):
         """Let the boundary methods build what they need (mirrors of this step...) and fill the slots."""
@@ -568,3 +565,10 @@ class ImplicitSolver(FluidSolver):
         """The solver's kernel W(r) in numpy (the cubic spline, lattice-scaled), for calibrations."""
         s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
         return cubic_lattice_scale(s, self.smoothing) * cubic_np(r, self.smoothing)
+
+
+#: the entries every implicit solver adds after the fluid's (see :data:`U_SIZE`)
+IMPLICIT_U = UniformLayout(ImplicitSolver, [
+    "xsph",
+    Derived("cubic", 3, "the cubic spline's 1/h and its lattice-scaled factors (isoflow.kernels.cubic_values)"),
+], start=FLUID_U.block_size, size=U_SIZE)

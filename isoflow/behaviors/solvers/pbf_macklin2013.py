@@ -42,20 +42,20 @@ from ...kernels import coeffs_from, cubic, cubic_dw_np, cubic_from, cubic_grad, 
 from ...integrate import flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
+from ...uniforms import Derived, UniformLayout
 from ...space import GridND, load_grid
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, MASS, ND1, ND3, POS, PRESSURE, VEL
 from ...geometry.device import SDF3
 from ...kernels import cubic_lattice_scale
 from ..boundary.common import fluid_spacing
 from ..fluid import U as FLUID_U, UNI, ZTAB
-from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, V3, U_CUBIC, WALL_MIRROR, ImplicitSolver, boundary_terms, gather,
+from .incompressible import (B4, F1, GW, IMPLICIT_U, NBR, STATS, U_SIZE, V3, WALL_MIRROR, ImplicitSolver, boundary_terms, gather,
                              listed_sums, heavy_block, serial, viscosity_pass, xsph_pass)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
 #: the f3 row PBF adds: the position at the start of the step
 ROW_XPREV = "pbf_x_prev"
-U_EPS, U_SCORR_K, U_SCORR_N, U_SCORR_W, U_VORT = (U_SOLVER + i for i in range(5))
 
 
 @cached
@@ -80,7 +80,7 @@ def _lambda_of(i: ti.i32, rho: ti.f32, S: vec3, Q: ti.f32, gb: vec3, u: ti.templ
     rho0 = u[FLUID_U.rest_density]
     C = ti.max(rho / rho0 - 1.0, 0.0)
     # the walls push back with WALL_MIRROR lambda_i (see _delta_pass)
-    den = (ti.max(S.dot(S + (WALL_MIRROR - 1.0) * gb), 0.0) + Q) / (rho0 * rho0) + u[U_EPS] / k.h2
+    den = (ti.max(S.dot(S + (WALL_MIRROR - 1.0) * gb), 0.0) + Q) / (rho0 * rho0) + u[U.relaxation] / k.h2
     lam[i] = -C / den
     f1[DENSITY, i] = rho
     return C
@@ -104,7 +104,7 @@ def _lambda_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, bui
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
             g = load_grid(grid)
             k = coeffs_from(u, FLUID_U.kernel)
-            cw = cubic_from(u, U_CUBIC)
+            cw = cubic_from(u, IMPLICIT_U.cubic)
             xi = f3[POS, i]
             rho, S, Q = 0.0, vec3(0.0), 0.0
             if ti.static(build):
@@ -131,9 +131,9 @@ def _delta_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, lam: F1,
     ti.loop_config(serialize=serial)
     for i in range(n):
         k = coeffs_from(u, FLUID_U.kernel)
-        cw = cubic_from(u, U_CUBIC)
+        cw = cubic_from(u, IMPLICIT_U.cubic)
         rho0 = u[FLUID_U.rest_density]
-        sk, sn, sw = u[U_SCORR_K], u[U_SCORR_N], u[U_SCORR_W]
+        sk, sn, sw = u[U.scorr_scaled], u[U.scorr_n], u[U.scorr_inv_wdq]
         xi = f3[POS, i]
         li = lam[i]
         b = bnd[i]
@@ -170,7 +170,7 @@ def _vorticity(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, dt
     ti.loop_config(serialize=serial)
     for i in range(n):
         k = coeffs_from(u, FLUID_U.kernel)
-        cw = cubic_from(u, U_CUBIC)
+        cw = cubic_from(u, IMPLICIT_U.cubic)
         xi, vi = f3[POS, i], f3[VEL, i]
         om = vec3(0.0)
         for t in range(ti.min(nn[i], nbr.shape[1])):
@@ -183,7 +183,7 @@ def _vorticity(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, dt
     ti.loop_config(serialize=serial)
     for i in range(n):
         k = coeffs_from(u, FLUID_U.kernel)
-        cw = cubic_from(u, U_CUBIC)
+        cw = cubic_from(u, IMPLICIT_U.cubic)
         xi = f3[POS, i]
         wi = w[i]
         mi = wi.norm()
@@ -196,7 +196,7 @@ def _vorticity(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, dt
                 eta += (f1[MASS, j] / f1[DENSITY, j]) * (w[j].norm() - mi) * cubic_grad(r, r2, cw)
         en = eta.norm()
         if en > 1.0e-12:
-            f3[VEL, i] += dt * u[U_VORT] * (eta / en).cross(wi)
+            f3[VEL, i] += dt * u[U.vorticity] * (eta / en).cross(wi)
 
 
 @cached
@@ -253,8 +253,7 @@ class PBF(ImplicitSolver):
         wdq = float(cubic_np(self.scorr_dq * h, h)) * cubic_lattice_scale(s, h)   # W(dq), the solver's kernel
         # eq. 13's s_corr is a value of lambda: the paper's is dimensionless (units where h ~ 1); here
         # it is scaled by lambda of a unit compression at a rest-lattice agent, 1 / D_rest
-        u.set(U_EPS, [self.relaxation, self.scorr_k / self._rest_denominator(), self.scorr_n, 1.0 / wdq,
-                      self.vorticity])
+        U.pack(u, self, scorr_scaled=self.scorr_k / self._rest_denominator(), scorr_inv_wdq=1.0 / wdq)
 
     def _rest_denominator(self) -> float:
         """sum_k |grad_k C_i|^2 at an interior agent of the rest lattice (C = rho / rho0 - 1)."""
@@ -343,3 +342,10 @@ class PBF(ImplicitSolver):
         if s.n == 0 or not self.ws.arrays:
             return 0.0, 0.0, 0.0
         return _finish(s.f3, s.f1, s.n, dt, *g, self.uniforms.sync(), self.ws["k"], self.ws.stats, serial(s.n))
+
+
+#: PBF's own uniforms: the constraint-force mixing, s_corr (eq. 13: its k scaled to a value of lambda,
+#: its n, 1 / W(dq)) and the vorticity confinement's epsilon
+U = UniformLayout(PBF, ["relaxation", Derived("scorr_scaled", 1, "s_corr's k over the rest denominator"),
+                        "scorr_n", Derived("scorr_inv_wdq", 1, "1 / W(dq) of eq. 13"), "vorticity"],
+                  start=IMPLICIT_U.end, size=U_SIZE)
