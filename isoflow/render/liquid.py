@@ -54,14 +54,17 @@ EMPTY32 = 0xFFFFFFFF
 
 # per-draw slots
 (L_RADIUS, L_DEFAULT_SIZE, L_SPLAT, L_SPRAY_SPEED, L_SPRAY_DENS, L_FILTER, L_RANGE, L_MAXF, L_SIGMA,
- L_SCATTER, L_REFR, L_F0, L_ZENITH, L_HORIZON, L_GROUND, L_SKYIMG, L_ITER, L_REST) = \
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 14, 15, 16, 19, 22, 25, 26, 27
+ L_SCATTER, L_REFR, L_F0, L_ZENITH, L_HORIZON, L_GROUND, L_SKYIMG, L_ITER, L_REST, L_TUNIT, L_BEHIND) = \
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 14, 15, 16, 19, 22, 25, 26, 27, 28, 29
+#: the splats sum thickness in fixed point (an integer atomic add a fragment; a float one is a
+#: compare-and-swap loop here): this many steps per agent radius
+THICK_STEPS = 4096.0
 L_SLOTS = 32
 
 
 @cached
 @ti.kernel
-def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: F2, acc: ALPB,
+def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: U32, acc: ALPB,
                  box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
     """phase 0: depth and thickness of the liquid agents (``fu`` the frame uniforms scaled to the
     liquid's resolution, ``sc`` full-resolution pixels per liquid pixel); phase 1: the spray as soft
@@ -128,10 +131,10 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                 nz = ti.sqrt(1.0 - q2)
                                 d = depth - r * nz
                                 if phase == 0:
+                                    # the nearest splat only: whether it is in front of the opaque
+                                    # frame is tested once per pixel (liquid_depth), not per splat
                                     b = ti.bit_cast(d, ti.u32)
-                                    if b < zbuf[px, py] and \
-                                            d < depth_of(buf, ti.min(px * sc + half, FW - 1),
-                                                         ti.min(py * sc + half, FH - 1)):
+                                    if b < zbuf[px, py]:
                                         ti.atomic_min(zbuf[px, py], b)
                                 else:
                                     w = 1.0 - q2
@@ -146,8 +149,10 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                         tx1 = ti.min(TW - 1, ti.cast(ti.floor(hx + hr), ti.i32))
                         ty0 = ti.max(0, ti.cast(ti.floor(hy - hr), ti.i32))
                         ty1 = ti.min(TH - 1, ti.cast(ti.floor(hy + hr), ti.i32))
-                        # the agent's volume spread over its splat of radius b as c sqrt(1 - q^2): c = 3V / (2 pi b^2)
-                        chord = 3.0 * vol / (6.2831853 * r * r)
+                        # the agent's volume spread over its splat of radius b as c sqrt(1 - q^2): c = 3V / (2 pi b^2),
+                        # in fixed-point steps of L_TUNIT
+                        chord = 3.0 * vol / (6.2831853 * r * r) / lu[L_TUNIT]
+                        behind = lu[L_BEHIND] > 0.5     # anything opaque drawn that may hide the agent
                         for tx in range(tx0, tx1 + 1):
                             ex = (tx + 0.5 - hx) * hinv
                             if ex * ex < 1.0:
@@ -157,21 +162,28 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                                 for ty in range(tya, tyb + 1):
                                     ey = (ty + 0.5 - hy) * hinv
                                     e2 = ti.min(ex * ex + ey * ey, 1.0)
-                                    bx = ti.min(2 * tx * sc + half, FW - 1)
-                                    by = ti.min(2 * ty * sc + half, FH - 1)
-                                    if depth - r < depth_of(buf, bx, by):
-                                        ti.atomic_add(thick[tx, ty], chord * ti.sqrt(1.0 - e2))
+                                    if not behind or depth - r < depth_of(buf, ti.min(2 * tx * sc + half, FW - 1),
+                                                                          ti.min(2 * ty * sc + half, FH - 1)):
+                                        ti.atomic_add(thick[tx, ty], ti.cast(chord * ti.sqrt(1.0 - e2) + 0.5, ti.u32))
 
 
 @cached
 @ti.kernel
-def liquid_depth(zbuf: U32, za: F2, box: I1):
-    """The splatted depths as floats (0 where no liquid)."""
+def liquid_depth(zbuf: U32, za: F2, buf: BUF, box: I1, sc: ti.i32):
+    """The splatted depths as floats over the box (0 where no liquid, or where the opaque frame
+    is nearer at the liquid pixel's centre); the splat buffer is cleared for the next draw.
+    The nearest splat in front of the opaque is the nearest splat if that one is in front: the
+    same result as testing every splat."""
+    FW, FH = buf.shape[0], buf.shape[1]
+    half = sc // 2
     for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
         b = zbuf[x, y]
         z = 0.0
         if b != ti.u32(0xFFFFFFFF):
             z = ti.bit_cast(b, ti.f32)
+            if z >= depth_of(buf, ti.min(x * sc + half, FW - 1), ti.min(y * sc + half, FH - 1)):
+                z = 0.0
+            zbuf[x, y] = ti.u32(0xFFFFFFFF)
         za[x, y] = z
 
 
@@ -183,8 +195,6 @@ FILTER_TAPS = 6
 @ti.kernel
 def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()):
     """One separable pass of the narrow-range Gaussian along ``axis`` (0 = x, 1 = y)."""
-    W = ti.cast(fu[F_W], ti.i32)
-    H = ti.cast(fu[F_H], ti.i32)
     k = fu[F_K]
     for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
         z0 = src[x, y]
@@ -202,12 +212,11 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
                 thr = lu[L_RANGE]
                 g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
                 acc, wsum = z0, 1.0
-                c = x
-                n = W
+                c, c0, c1 = x, box[0], box[2]     # samples stay in the box: all liquid is in it
                 if ti.static(axis == 1):
-                    c, n = y, H
-                lo = -ti.min(taps, c // st)
-                hi = ti.min(taps, (n - 1 - c) // st)
+                    c, c0, c1 = y, box[1], box[3]
+                lo = -ti.min(taps, (c - c0) // st)
+                hi = ti.min(taps, (c1 - c) // st)
                 for j in range(1, taps + 1):
                     g *= step
                     step *= Q * Q
@@ -225,23 +234,50 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
         dst[x, y] = out
 
 
+#: the thickness blur: a box of 2 THICK_BLUR + 1 pixels (at half the liquid's resolution) along x, then y
+THICK_BLUR = 3
+
+
 @cached
 @ti.kernel
-def thickness_blur(src: F2, dst: F2, box: I1, axis: ti.i32, R: ti.i32):
-    """A separable box blur of the half-resolution thickness over the liquid's box (the splats'
-    chords summed give a grid-patterned thickness; blurred it reads as depth of liquid)."""
-    TW, TH = src.shape[0], src.shape[1]
-    for tx, ty in ti.ndrange((ti.max(box[0] // 2 - R, 0), ti.min(box[2] // 2 + R + 1, TW)),
+def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
+    """The x pass of the thickness blur: from the splats' fixed-point sums to world units, over the
+    box (at the thickness' resolution) grown by R in y (the y pass reads there)."""
+    TW, TH = raw.shape[0], raw.shape[1]
+    unit = lu[L_TUNIT] / (2 * R + 1)
+    for tx, ty in ti.ndrange((ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)),
                              (ti.max(box[1] // 2 - R, 0), ti.min(box[3] // 2 + R + 1, TH))):
+        acc = ti.u32(0)
+        for j in range(-R, R + 1):
+            xs = tx + j
+            if 0 <= xs < TW:
+                acc += raw[xs, ty]
+        dst[tx, ty] = ti.cast(acc, ti.f32) * unit
+
+
+@cached
+@ti.kernel
+def thickness_blur(src: F2, dst: F2, raw: U32, box: I1, R: ti.i32, axis: ti.template(), gy: ti.i32,
+                   last: ti.template()):
+    """One more box pass along ``axis`` over the box grown by ``gy`` pixels in y (reads reach R
+    further along the axis: the passes before wrote there). The ``last`` one zeroes ``raw``, the
+    splats' sums, for the next draw (the splats write inside the box)."""
+    TW, TH = src.shape[0], src.shape[1]
+    for tx, ty in ti.ndrange((ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)),
+                             (ti.max(box[1] // 2 - gy, 0), ti.min(box[3] // 2 + gy + 1, TH))):
         acc = 0.0
         for j in range(-R, R + 1):
-            xs, ys = tx, ty
-            if axis == 0:
-                xs = ti.math.clamp(tx + j, 0, TW - 1)
+            if ti.static(axis == 0):
+                xs = tx + j
+                if 0 <= xs < TW:
+                    acc += src[xs, ty]
             else:
-                ys = ti.math.clamp(ty + j, 0, TH - 1)
-            acc += src[xs, ys]
+                ys = ty + j
+                if 0 <= ys < TH:
+                    acc += src[tx, ys]
         dst[tx, ty] = acc / (2 * R + 1)
+        if ti.static(last):
+            raw[tx, ty] = ti.u32(0)
 
 
 @ti.func
@@ -286,44 +322,52 @@ def _color_at(buf: ti.template(), fu: ti.template(), x, y):
     return c
 
 
+@ti.func
+def _normal(za: ti.template(), fu: ti.template(), box: ti.template(), x, y, z):
+    """The view-space normal at liquid pixel (x, y) of depth z > 0 from the smoothed depth: of the
+    two one-sided differences the one with the smaller depth step (pixels outside the box hold
+    no liquid); facing the camera. Returns (normal, view-space point, direction to the eye)."""
+    P = _view_pos(fu, x, y, z)
+    ddx = vec3(1.0, 0.0, 0.0)
+    ddy = vec3(0.0, 1.0, 0.0)
+    zr = za[x + 1, y] if x + 1 <= box[2] else 0.0
+    zl = za[x - 1, y] if x > box[0] else 0.0
+    zu = za[x, y + 1] if y + 1 <= box[3] else 0.0
+    zd = za[x, y - 1] if y > box[1] else 0.0
+    if zr > 0.0 and (zl <= 0.0 or ti.abs(zr - z) <= ti.abs(z - zl)):
+        ddx = _view_pos(fu, x + 1, y, zr) - P
+    elif zl > 0.0:
+        ddx = P - _view_pos(fu, x - 1, y, zl)
+    if zu > 0.0 and (zd <= 0.0 or ti.abs(zu - z) <= ti.abs(z - zd)):
+        ddy = _view_pos(fu, x, y + 1, zu) - P
+    elif zd > 0.0:
+        ddy = P - _view_pos(fu, x, y - 1, zd)
+    nv = ddx.cross(ddy)
+    V = vec3(0.0, 0.0, 1.0)
+    if fu[F_ORTHO] < 0.5:
+        V = (-P).normalized()
+    n = V
+    if nv.norm() > 0.0:
+        n = nv.normalized()
+    if n.dot(V) < 0.0:
+        n = -n
+    return n, P, V
+
+
 @cached
 @ti.kernel
-def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu: FU, lu: FU, box: I1,
-                 sc: ti.i32):
-    """Normals from the smoothed depth; Fresnel, refraction, absorption; into ``lcol``."""
-    W = ti.cast(fu[F_W], ti.i32)
-    H = ti.cast(fu[F_H], ti.i32)
+def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, sky: F3D, fu: FU, lu: FU, box: I1, sc: ti.i32):
+    """Normals from the smoothed depth; Fresnel, refraction, absorption; into ``lcol`` (empty where
+    no liquid: every pixel of the box is written, so nothing needs clearing)."""
     FW, FH = buf.shape[0], buf.shape[1]
     TW, TH = thick.shape[0], thick.shape[1]
     k = fu[F_K]
     persp = fu[F_ORTHO] < 0.5
     for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
         z = za[x, y]
+        out = ti.u64(0xFFFFFFFFFFFFFFFF)
         if z > 0.0:
-            P = _view_pos(fu, x, y, z)
-            ddx = vec3(1.0, 0.0, 0.0)
-            ddy = vec3(0.0, 1.0, 0.0)
-            zr = za[x + 1, y] if x + 1 < W else 0.0
-            zl = za[x - 1, y] if x > 0 else 0.0
-            zu = za[x, y + 1] if y + 1 < H else 0.0
-            zd = za[x, y - 1] if y > 0 else 0.0
-            if zr > 0.0 and (zl <= 0.0 or ti.abs(zr - z) <= ti.abs(z - zl)):
-                ddx = _view_pos(fu, x + 1, y, zr) - P
-            elif zl > 0.0:
-                ddx = P - _view_pos(fu, x - 1, y, zl)
-            if zu > 0.0 and (zd <= 0.0 or ti.abs(zu - z) <= ti.abs(z - zd)):
-                ddy = _view_pos(fu, x, y + 1, zu) - P
-            elif zd > 0.0:
-                ddy = P - _view_pos(fu, x, y - 1, zd)
-            nv = ddx.cross(ddy)
-            V = vec3(0.0, 0.0, 1.0)
-            if persp:
-                V = (-P).normalized()
-            n = V
-            if nv.norm() > 0.0:
-                n = nv.normalized()
-            if n.dot(V) < 0.0:
-                n = -n
+            n, P, V = _normal(za, fu, box, x, y, z)
             ndv = ti.max(n.dot(V), 0.0)
             F0 = lu[L_F0]
             m = 1.0 - ndv
@@ -352,23 +396,70 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, nrm: F3D, sky: F3D, fu:
             xh = ti.max(n.dot(h), 0.0)
             shine = 4.0 * fu[F_SHINE]
             c = body * (1.0 - F) + refl * F + fu[F_SPEC] * xh / (shine - shine * xh + xh)
-            lcol[x, y] = pack(z, c)
-            nrm[x, y, 0], nrm[x, y, 1], nrm[x, y, 2] = n.x, n.y, n.z
+            out = pack(z, c)
+        lcol[x, y] = out
 
 
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.template()):
+def liquid_normals(za: F2, nrm: F3D, fu: FU, box: I1):
+    """The normals the shade pass used, for inspection (tests): 0 outside the liquid."""
+    for x, y in za:
+        n = vec3(0.0)
+        z = za[x, y]
+        if box[0] <= x <= box[2] and box[1] <= y <= box[3] and z > 0.0:
+            n, P, V = _normal(za, fu, box, x, y, z)
+        for c in ti.static(range(3)):
+            nrm[x, y, c] = n[c]
+
+
+@cached
+@ti.kernel
+def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
     """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
     resolution where that is lower (a full-resolution pixel is liquid where at least half its
-    bilinear weight falls on liquid pixels); clear the liquid buffers."""
+    bilinear weight falls on liquid pixels). Each image pixel has one thread, so plain stores do."""
     FW, FH = buf.shape[0], buf.shape[1]
-    LW, LH = lcol.shape[0], lcol.shape[1]
     if ti.static(sc == 1):
         for X, Y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
             v = lcol[X, Y]
-            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                ti.atomic_min(buf[X, Y], v)
+            if v < buf[X, Y]:
+                buf[X, Y] = v
+    elif ti.static(sc == 2):
+        # the general path below unrolled for 2: image pixel (2x + i, 2y + j) blends liquid columns
+        # x - 1 + i, x + i and rows y - 1 + j, y + j, the centre one weighted 3/4, the other 1/4; a
+        # pixel whose centre liquid pixel is empty gets at most 7/16 of the weight and stays as it is
+        for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
+            if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
+                col = ti.Matrix.zero(ti.f32, 9, 3)
+                zs = ti.Vector.zero(ti.f32, 9)
+                ok = ti.Vector.zero(ti.f32, 9)
+                for a, b in ti.static(ti.ndrange(3, 3)):
+                    xx, yy = x + a - 1, y + b - 1
+                    if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                        v = lcol[xx, yy]
+                        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                            rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+                            col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
+                            col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
+                            col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
+                            zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                            ok[a * 3 + b] = 1.0
+                for i, j in ti.static(ti.ndrange(2, 2)):
+                    X, Y = 2 * x + i, 2 * y + j
+                    if X < FW and Y < FH:
+                        wsum, zsum = 0.0, 0.0
+                        csum = vec3(0.0)
+                        for dx, dy in ti.static(ti.ndrange(2, 2)):
+                            k = ti.static((i + dx) * 3 + (j + dy))
+                            w = ti.static((0.75 if i + dx == 1 else 0.25) * (0.75 if j + dy == 1 else 0.25)) * ok[k]
+                            csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
+                            zsum += w * zs[k]
+                            wsum += w
+                        if wsum >= 0.5:
+                            v = pack(zsum / wsum, csum / (255.0 * wsum))
+                            if v < buf[X, Y]:
+                                buf[X, Y] = v
     else:
         # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
         # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
@@ -379,7 +470,7 @@ def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.tem
             anyv = 0
             for a, b in ti.static(ti.ndrange(3, 3)):
                 xx, yy = x + a - 1, y + b - 1
-                if 0 <= xx < LW and 0 <= yy < LH:
+                if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
                     v = lcol[xx, yy]
                     if v != ti.u64(0xFFFFFFFFFFFFFFFF):
                         rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
@@ -413,39 +504,17 @@ def liquid_commit(lcol: BUF, buf: BUF, zbuf: U32, thick: F2, box: I1, sc: ti.tem
                         if wsum >= 0.5:
                             v = pack(zsum / wsum, csum / (255.0 * wsum))
                             if v < buf[X, Y]:
-                                ti.atomic_min(buf[X, Y], v)
-    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-        lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
-        zbuf[x, y] = ti.u32(0xFFFFFFFF)
-    TW, TH = thick.shape[0], thick.shape[1]
-    for tx, ty in ti.ndrange((ti.max(box[0] // 2 - 8, 0), ti.min(box[2] // 2 + 9, TW)),
-                             (ti.max(box[1] // 2 - 8, 0), ti.min(box[3] // 2 + 9, TH))):
-        thick[tx, ty] = 0.0
+                                buf[X, Y] = v
 
 
 @cached
 @ti.kernel
-def liquid_reset(za: F2, zb: F2, nrm: F3D, box: I1):
-    """Zero the float buffers over the previous draw's box (the pixel passes read one pixel around it)."""
-    W, H = za.shape[0], za.shape[1]
-    for x, y in ti.ndrange((ti.max(box[0] - 1, 0), ti.min(box[2] + 2, W)),
-                           (ti.max(box[1] - 1, 0), ti.min(box[3] + 2, H))):
+def liquid_clear(zbuf: U32, za: F2, thick: U32):
+    for x, y in zbuf:
+        zbuf[x, y] = ti.u32(0xFFFFFFFF)
         za[x, y] = 0.0
-        zb[x, y] = 0.0
-        for c in ti.static(range(3)):
-            nrm[x, y, c] = 0.0
-
-
-@cached
-@ti.kernel
-def liquid_clear(lcol: BUF, zbuf: U32, thick: F2, nrm: F3D):
-    for x, y in lcol:
-        lcol[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
-        zbuf[x, y] = ti.u32(0xFFFFFFFF)
-        for c in ti.static(range(3)):
-            nrm[x, y, c] = 0.0
     for x, y in thick:
-        thick[x, y] = 0.0
+        thick[x, y] = ti.u32(0)
 
 
 def load_sky(path: str) -> np.ndarray:
@@ -492,18 +561,21 @@ class LiquidPass:
         self.zbuf = ti.ndarray(ti.u32, (W, H))
         self.za = ti.ndarray(ti.f32, (W, H))
         self.zb = ti.ndarray(ti.f32, (W, H))
-        self.thick = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))
-        self.thick2 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))
+        self.thick = ti.ndarray(ti.u32, ((W + 1) // 2, (H + 1) // 2))    # the splats' sums (fixed point)
+        self.thick2 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))   # blurred along x
+        self.thick3 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))   # and along y: what shade reads
         self.lcol = ti.ndarray(ti.u64, (W, H))
-        self.nrm = ti.ndarray(ti.f32, (W, H, 3))
+        self.nrm = None         # normals, computed only when asked for (normals())
         self.box = ti.ndarray(ti.i32, 4)
         self._box0 = np.array([W, H, -1, -1], np.int32)
-        self._full = np.array([0, 0, W - 1, H - 1], np.int32)
         self.sky = ti.ndarray(ti.f32, (1, 1, 3))
         self.sky_path = ""
-        liquid_clear(self.lcol, self.zbuf, self.thick, self.nrm)
-        self.box.from_numpy(self._full)
-        liquid_reset(self.za, self.zb, self.nrm, self.box)
+        self._spray = True
+        self.opaque = True      # whether anything opaque was drawn before the liquid (set by the renderer)
+        # the passes leave nothing to clear: the splat buffer is reset as it is read, the thickness
+        # sums by the blur, and the pixel passes write every pixel of the box they read
+        liquid_clear(self.zbuf, self.za, self.thick)
+        self.box.from_numpy(self._box0)
 
     def set_sky(self, path: str) -> bool:
         path = str(path or "")
@@ -522,6 +594,7 @@ class LiquidPass:
         h[L_SPLAT] = settings.liquid_radius
         h[L_SPRAY_SPEED] = settings.spray_speed
         h[L_SPRAY_DENS] = settings.spray_density * rest_density
+        self._spray = bool(h[L_SPRAY_DENS] > 0.0)   # else no agent can be spray: its pass is skipped
         h[L_FILTER] = settings.liquid_smoothing * radius if settings.liquid_iterations > 0 else 0.0
         h[L_RANGE] = settings.liquid_range * radius
         h[L_MAXF] = settings.liquid_max_filter
@@ -536,6 +609,8 @@ class LiquidPass:
         h[L_SKYIMG] = 1.0 if self.set_sky(settings.sky_image) else 0.0
         h[L_ITER] = settings.liquid_iterations
         h[L_REST] = rest_density
+        h[L_TUNIT] = radius / THICK_STEPS
+        h[L_BEHIND] = 1.0 if self.opaque else 0.0
 
     def frame(self, frame_host) -> None:
         """This frame's uniforms (the raster's host array) scaled to the liquid's resolution."""
@@ -547,29 +622,42 @@ class LiquidPass:
         h[F_CY] = frame_host[F_CY] / sc
         h[F_W], h[F_H] = self.W, self.H
 
-    def draw(self, sw, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> None:
-        """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``."""
+    def draw(self, sw, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> bool:
+        """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``.
+        Returns whether spray may have been drawn (the resolve then reads ``acc``)."""
         fu = self.fu.sync()
         sc = self.scale
-        liquid_reset(self.za, self.zb, self.nrm, self.box)
         self.box.from_numpy(self._box0)
         liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
-        liquid_depth(self.zbuf, self.za, self.box)
-        thickness_blur(self.thick, self.thick2, self.box, 0, 3)
-        thickness_blur(self.thick2, self.thick, self.box, 1, 3)
+        liquid_depth(self.zbuf, self.za, buf, self.box, sc)
+        R = THICK_BLUR
+        thickness_raw(self.thick, self.thick2, lu, self.box, R)
+        thickness_blur(self.thick2, self.thick3, self.thick, self.box, R, 1, 0, True)
         for _ in range(int(iterations)):
             liquid_filter(self.za, self.zb, fu, lu, self.box, 0)
             liquid_filter(self.zb, self.za, fu, lu, self.box, 1)
-        liquid_shade(self.za, self.thick, buf, self.lcol, self.nrm, self.sky, fu, lu, self.box, sc)
-        liquid_commit(self.lcol, buf, self.zbuf, self.thick, self.box, sc)
-        liquid_splat(sw.f3, sw.f1, sw.n, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
+        liquid_shade(self.za, self.thick3, buf, self.lcol, self.sky, fu, lu, self.box, sc)
+        liquid_commit(self.lcol, buf, self.box, sc)
+        spray = self._spray
+        if spray:
+            liquid_splat(sw.f3, sw.f1, sw.n, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
+        return spray
+
+    def _box_mask(self) -> np.ndarray:
+        b = self.box.to_numpy()
+        m = np.zeros((self.W, self.H), bool)
+        m[max(b[0], 0):b[2] + 1, max(b[1], 0):b[3] + 1] = True
+        return m
 
     def normals(self) -> np.ndarray:
         """The view-space normals of the last liquid draw at the liquid's resolution, (H, W, 3) rows
         top-first (0 where none)."""
+        if self.nrm is None:
+            self.nrm = ti.ndarray(ti.f32, (self.W, self.H, 3))
+        liquid_normals(self.za, self.nrm, self.fu.device, self.box)
         return np.flipud(np.transpose(self.nrm.to_numpy(), (1, 0, 2)))
 
     def depth(self) -> np.ndarray:
         """The smoothed depths of the last liquid draw at the liquid's resolution, (H, W) rows top-first
         (0 where no liquid)."""
-        return np.flipud(self.za.to_numpy().T)
+        return np.flipud(np.where(self._box_mask(), self.za.to_numpy(), 0.0).T)

@@ -574,28 +574,23 @@ def _glow_at(glow: ti.template(), x, y):
     return c
 
 
-@cached
-@ti.kernel
-def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
-             occ: F2D, fu: FU, serial: ti.template()):
-    """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write both
-    images, clear."""
-    H = ti.cast(fu[F_H], ti.i32)
-    bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
-    bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
-    W = ti.cast(fu[F_W], ti.i32)
-    bloom = fu[F_BLOOM]
-    decay = fu[F_TRAILS]
-    ao = fu[F_AO]
-    ti.loop_config(serialize=serial)
-    for x, y in ti.ndrange(W, H):
-        v = buf[x, y]
-        q = bgq
-        fg = False
-        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-            rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-            q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
-            fg = True
+#: the resolve walks the image in square tiles of this many pixels a side, so that both the
+#: column-major frame buffer and the row-major uint8 image are touched a cache line at a time
+RESOLVE_TILE = 16
+
+
+@ti.func
+def _resolve_px(out: ti.template(), buf: ti.template(), acc: ti.template(), alp: ti.template(),
+                addp: ti.template(), glow: ti.template(), trail: ti.template(), occ: ti.template(),
+                extra: ti.template(), x, y, H, bg, bgq, bloom, decay, ao):
+    v = buf[x, y]
+    q = bgq
+    fg = False
+    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+        rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+        q = ti.Vector([rgb & 255, (rgb >> 8) & 255, (rgb >> 16) & 255], dt=ti.u32)
+        fg = True
+    if ti.static(extra):
         wa = acc[x, y, 3]
         csum = vec3(acc[x, y, 0], acc[x, y, 1], acc[x, y, 2])
         lsum = acc[x, y, 4]
@@ -643,11 +638,51 @@ def _resolve(img: ti.template(), out: U8, buf: BUF, acc: ACCB, alp: ALPB, addp: 
             q = ti.cast(ti.math.clamp(c, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
             for k in ti.static(range(ACC_CHANNELS)):
                 acc[x, y, k] = 0.0
-        # GGUI's canvas truncates f*255: store (q + 0.5)/255 so it reads back exactly q
-        img[x, y] = ti.min((ti.cast(q, ti.f32) + 0.5) / 255.0, 1.0)
+    for k in ti.static(range(3)):
+        out[H - 1 - y, x, k] = ti.cast(q[k], ti.u8)
+    buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+
+
+@cached
+@ti.kernel
+def _resolve(out: U8, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
+             occ: F2D, fu: FU, extra: ti.template(), serial: ti.template()):
+    """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write the
+    uint8 image, clear. ``extra``: whether anything but the packed buffer may hold light this frame
+    (blended meshes or sprites, spray, bloom, trails, AO); without, those buffers are not read."""
+    H = ti.cast(fu[F_H], ti.i32)
+    bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
+    bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+    W = ti.cast(fu[F_W], ti.i32)
+    bloom = fu[F_BLOOM]
+    decay = fu[F_TRAILS]
+    ao = fu[F_AO]
+    TS = RESOLVE_TILE
+    ntx = (W + TS - 1) // TS
+    nty = (H + TS - 1) // TS
+    ti.loop_config(serialize=serial)
+    for t in range(ntx * nty):
+        x0 = (t % ntx) * TS
+        y0 = (t // ntx) * TS
+        for j in range(TS):
+            y = y0 + j
+            if y < H:
+                for i in range(TS):
+                    x = x0 + i
+                    if x < W:
+                        _resolve_px(out, buf, acc, alp, addp, glow, trail, occ, extra, x, y, H, bg, bgq, bloom,
+                                    decay, ao)
+
+
+@cached
+@ti.kernel
+def _to_image(img: ti.template(), src: U8):
+    """The uint8 frame as GGUI's float image (y up); GGUI's canvas truncates f*255, so
+    ``(q + 0.5) / 255`` reads back exactly q."""
+    H = src.shape[0]
+    for x, y in img:
         for k in ti.static(range(3)):
-            out[H - 1 - y, x, k] = ti.cast(q[k], ti.u8)
-        buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
+            img[x, y][k] = ti.min((ti.cast(src[H - 1 - y, x, k], ti.f32) + 0.5) / 255.0, 1.0)
 
 
 # -- host side ---------------------------------------------------------------------------
@@ -693,7 +728,8 @@ class Renderer:
             raise RenderError(f"image size {self.width}x{self.height}: both must be at least 1 pixel")
         W, H = self.width, self.height
         self.sketch_dir = sketch_dir
-        self.image = ti.Vector.field(3, ti.f32, (W, H))
+        self._image = ti.Vector.field(3, ti.f32, (W, H))   # filled from the uint8 frame when asked for
+        self._image_stale = False
         # the resolve kernel writes straight into this numpy array (no copy on the CPU backend;
         # ndarray.to_numpy() of the same 2.7 MB took ~20 ms here)
         self._u8 = np.zeros((H, W, 3), np.uint8)
@@ -767,10 +803,12 @@ class Renderer:
         later: list[tuple[int, Any]] = []
         liquids: list[tuple[int, Particles]] = []
         additive = False
+        opaque = False          # whether anything opaque is drawn before the liquids
         for k, item in enumerate(drawlist.items):
             if isinstance(item, Particles):
                 style = item.style or settings.style
                 blend = item.blend or settings.blend
+                opaque = opaque or (style != "liquid" and (style == "surface" or blend == "opaque"))
                 if style == "liquid":
                     liquids.append((k, item))
                 elif style == "surface":
@@ -781,6 +819,7 @@ class Renderer:
                     later.append((k, item))
                     additive = additive or blend == "additive"
             elif isinstance(item, Mesh):
+                opaque = opaque or item.mode != "transparent"
                 if item.mode == "transparent":
                     later.append((k, item))
                 elif item.mode == "wireframe":
@@ -788,11 +827,14 @@ class Renderer:
                 else:
                     self._mesh(k, item, fu, 0)
             elif isinstance(item, Lines):
+                opaque = True
                 self._lines(k, item, fu)
             else:
                 raise RenderError(f"cannot draw {type(item).__name__}; a DrawList holds Particles, Mesh, Lines")
+        spray = False
         for k, item in liquids:
-            self._liquid_draw(k, item, settings, fu)
+            spray = self._liquid_draw(k, item, settings, fu, opaque) or spray
+            opaque = True       # the next liquid sees this one
         occ = self._none2
         if settings.ao > 0.0:
             from .ao import ao_kernel
@@ -823,9 +865,20 @@ class Renderer:
                 self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
                 self._trail.fill(0.0)
             trail = self._trail
-        _resolve(self.image, self._u8, self._buf, self._acc, self._alp, self._add, glow, trail, occ, fu,
+        extra = bool(later) or spray or glow is not self._none or trail is not self._none or occ is not self._none2
+        _resolve(self._u8, self._buf, self._acc, self._alp, self._add, glow, trail, occ, fu, extra,
                  self._serial_px)
+        self._image_stale = True
         self.frames += 1
+
+    @property
+    def image(self):
+        """The last frame as ``ti.Vector.field(3, ti.f32, (W, H))``, y up, for ``canvas.set_image``
+        (converted from the uint8 frame on first use after a render: renders for video skip it)."""
+        if self._image_stale:
+            _to_image(self._image, self._u8)
+            self._image_stale = False
+        return self._image
 
     def trail_weight(self) -> np.ndarray | None:
         """The trails' weight per pixel (1 where drawn this frame, times ``render.trails`` for
@@ -863,22 +916,24 @@ class Renderer:
             r = max(r, 0.5 * (mass / rest) ** (1.0 / 3.0))
         return r
 
-    def _liquid_draw(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
+    def _liquid_draw(self, k: int, item: Particles, settings: RenderSettings, fu, opaque: bool = True) -> bool:
+        """The liquid passes for draw item ``k``; returns whether spray sprites may have been drawn."""
         from .liquid import LiquidPass, L_SLOTS, fluid_rest_density
         sw = item.swarm
         if sw.n == 0:
-            return
+            return False
         scale = settings.liquid_scale(self.width)
         if self._liquid is None or self._liquid.scale != scale:
             self._liquid = LiquidPass(self.width, self.height, scale)
         self._liquid.frame(self._fu.host)
+        self._liquid.opaque = opaque
         slot = self._slot(("q", k))
         if slot.uni.host.shape[0] < L_SLOTS:
             slot.uni = Uniforms(L_SLOTS)
         rest = fluid_rest_density(sw)
         self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item, rest), rest)
-        self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._alp, settings.liquid_iterations,
-                          backend.serial(sw.n, heavy=True), self._serial_px)
+        return self._liquid.draw(sw, fu, slot.uni.sync(), self._buf, self._alp, settings.liquid_iterations,
+                                 backend.serial(sw.n, heavy=True), self._serial_px)
 
     def _surface(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
         """A pysplashsurf mesh of the swarm, drawn like a solid mesh (flat-lit)."""
