@@ -38,7 +38,7 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
 
     result = render_frames(out, draw, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
                            export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True,
-                           surface_dir=surface_dir)
+                           surface_dir=surface_dir, subframe=runner.subframe)
     if result.note:
         print(f"note: {result.note}", file=sys.stderr)
     if result.path is None and not result.interrupted:

@@ -295,8 +295,34 @@ class Runner:
         return changed
 
     def advance(self) -> None:
-        """Step the simulation by one frame of video time."""
-        self.sketch.stage.step(1.0 / self.sketch.render.fps)
+        """Step the simulation by one frame of video time (what motion-blur sub-frames,
+        :meth:`subframe`, have not stepped of it yet)."""
+        st, fps = self.sketch.stage, float(self.sketch.render.fps)
+        taken, n = getattr(self, "_subframes", (0, 1))
+        self._subframes = (0, 1)
+        if taken:
+            frame = st.frame
+            st.step((n - taken) / (n * fps))
+            st.frame = frame - taken + 1     # the stage counts one frame per video frame
+        else:
+            st.step(1.0 / fps)
+
+    def subframe(self, k: int, j: int, n: int):
+        """Motion blur (``render.motion_blur = n``): step the simulation 1/n of a frame towards frame
+        ``k`` and return the draw list of its sub-frame ``j`` (1 .. n - 1; :meth:`advance` then steps
+        the rest). The sketch's ``draw(k)`` runs again; input adapters are not polled and per-frame
+        outputs not sent for sub-frames."""
+        sk = self.sketch
+        taken = getattr(self, "_subframes", (0, 1))[0]
+        sk.stage.step(1.0 / (n * float(sk.render.fps)))
+        self._subframes = (taken + 1, n)
+        sk.frame = k
+        sk.drawlist.clear()
+        try:
+            sk.draw(k)
+        except (Exception, SystemExit) as e:
+            raise _sketch_failure(e, self.sketch_path, f"draw({k}) (motion blur sub-frame {j} of {n})") from e
+        return sk.drawlist
 
     def snapshot(self, description: str = "") -> dict:
         # a preset names its sketch by name, never by path (a preset runs no file of its choosing)

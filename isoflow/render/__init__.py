@@ -126,7 +126,8 @@ class RenderResult:
 def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, settings: RenderSettings, *,
                   frames: int | None = None, sketch_dir=None, export_dir=None, stage=None,
                   progress: bool = True, source: FrameSource | None = None,
-                  fallback: bool = False, surface_dir=None) -> RenderResult:
+                  fallback: bool = False, surface_dir=None,
+                  subframe: Callable[[int, int, int], DrawList] | None = None) -> RenderResult:
     """Render ``frames`` (default ``settings.frame_count()``) frames to ``output``.
 
     ``draw(i)`` advances the simulation to frame ``i`` and returns its :class:`DrawList`
@@ -137,7 +138,11 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     :class:`FrameSource`. ``surface_dir``: also write each frame's surface meshes
     (``<swarm>_<frame>.ply``, :mod:`~isoflow.render.surface`) of the swarms drawn in the
     ``liquid`` or ``surface`` style (all drawn swarms when none is); removed again if the
-    render fails.
+    render fails. ``subframe(i, j, n)``: motion blur (``render.motion_blur = n`` > 1): advances
+    the simulation 1/n of a frame towards frame ``i`` and returns sub-frame ``j``'s draw list
+    (j = 1 .. n - 1; ``draw(i)`` then steps the rest); frame ``i`` > 0 is the average of the n
+    images (see :func:`average_frames`), frame 0 is drawn once. Trails then fade by
+    ``render.trails ** (1 / n)`` a sub-frame, the same per frame.
     """
     n = int(frames if frames is not None else settings.frame_count())
     kind = output_kind(output)
@@ -166,10 +171,18 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
             bar = None
     t0 = time.perf_counter()
     interrupted = False
+    blur = int(settings.motion_blur) if subframe is not None else 1
+    trails = settings.trails
     try:
         for i in range(n):
+            subs = []
+            if blur > 1 and i > 0:
+                settings.trails = min(float(trails) ** (1.0 / blur), 0.999) if trails > 0 else trails
+                subs = [src.frame(subframe(i, j, blur), camera).copy() for j in range(1, blur)]
             dl = draw(i)
             img = src.frame(dl, camera)
+            if subs:
+                img = average_frames(subs + [img])
             writer.write(img)
             if exporter is not None:
                 exporter.export(stage if stage is not None else
@@ -192,6 +205,7 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
             surfaces.remove()
         raise
     finally:
+        settings.trails = trails
         if bar is not None:
             bar.close()
         if own:
@@ -219,6 +233,16 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     if interrupted:
         res.signum = signum
     return res
+
+
+def average_frames(images) -> np.ndarray:
+    """The motion-blurred frame: the mean of ``uint8 (H, W, 3)`` images, rounded half up. The
+    renderer's colours are linear light (no gamma encoding), so this is the average in linear light."""
+    acc = np.zeros(images[0].shape, np.uint32)
+    for im in images:
+        acc += im
+    n = len(images)
+    return ((acc + n // 2) // n).astype(np.uint8)
 
 
 # -- benchmark ----------------------------------------------------------------------
