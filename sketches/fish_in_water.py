@@ -6,8 +6,10 @@ tank's first sloshing mode the waves build up). The fish are a
 :class:`~isoflow.behaviors.Flock` that stays below the surface, and
 :class:`~isoflow.behaviors.CarriedByFluid` drags them with the water's
 velocity and pushes the water back with the equal and opposite force
-(``reaction``): the swimming school stirs the water around it. Water is drawn
-as small dots coloured by speed, so the fish show through it.
+(``reaction``): the swimming school stirs the water around it. The water is
+drawn as a liquid surface (``render.style``), the fish as lit spheres (their own
+``style="spheres"``) seen through it, refracted and tinted; ``--set
+render.style=spheres`` brings back the water as small dots coloured by speed.
 """
 import math
 
@@ -40,7 +42,8 @@ class FishInWater(Sketch):
 
     defaults = {"render.shader": "velocity", "shader.max_speed": 0.8, "shader.palette": "ocean",
                 "shader.min_speed": 0.0, "render.background": (0.02, 0.03, 0.05), "render.ambient": 0.5,
-                "camera.position": (0.25, 0.5, 1.45), "camera.target": (0.0, 0.2, 0.0), "camera.fov": 40.0}
+                "camera.position": (0.25, 0.5, 1.45), "camera.target": (0.0, 0.2, 0.0), "camera.fov": 40.0,
+                "render.style": "liquid", "render.liquid_depth": 16.0}   # the school shows through the water
 
     def setup(self):
         s = float(self.spacing)
@@ -76,5 +79,5 @@ class FishInWater(Sketch):
         tilt = math.radians(float(self.slosh)) * math.sin(2.0 * math.pi * self.time / float(self.period))
         self.gravity.g = (9.81 * math.sin(tilt), -9.81 * math.cos(tilt), 0.0)
         self.particles(self.water, radius_scale=0.4)
-        self.particles(self.school, shader="constant")
+        self.particles(self.school, shader="constant", style="spheres")
         self.draw_boundaries(alpha=0.12)
