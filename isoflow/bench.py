@@ -223,20 +223,33 @@ def part_scaling(args) -> None:
     print()
 
 
-def part_render(args) -> None:
+#: the issue's targets for the liquid style at 1280x720 on the CPU (ms a frame), printed beside the figures
+RENDER_TARGETS_MS = {("liquid", 10_000): 15.0, ("liquid", 100_000): 60.0}
+
+
+def part_render(args) -> dict:
     from .render import benchmark
     counts = (10_000,) if args.quick else (10_000, 100_000)
     rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None)
     rows += benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None,
                       backends=("raster",), style="liquid")
+    for r in rows:
+        t = RENDER_TARGETS_MS.get((r["style"], r["count"]))
+        if t is not None and r.get("backend") == "raster":
+            r["target_ms"] = t
+            if "ms" in r:
+                r["meets_target"] = bool(r["ms"] <= t)
     table = [{"backend": r["backend"], "style": r["style"], "particles": r["count"],
               "fps": f"{r['fps']:.1f}" if "fps" in r else r.get("error", "")[:60],
-              "ms/frame": f"{r['ms']:.1f}" if "ms" in r else ""} for r in rows]
-    print(_table(table, ["backend", "style", "particles", "fps", "ms/frame"]) if table else "  (no figures)")
+              "ms/frame": f"{r['ms']:.1f}" if "ms" in r else "",
+              "target": f"<= {r['target_ms']:g} ms" if "target_ms" in r else ""} for r in rows]
+    print(_table(table, ["backend", "style", "particles", "fps", "ms/frame", "target"]) if table else "  (no figures)")
     surf = _surface_times((7_000,) if args.quick else (7_000, 60_000))
     print(_table(surf, ["agents", "vertices", "triangles", "ms/mesh"]))
     print("  (memory over a long render: part 'memory')")
     print()
+    # --json: the render rows (every figure of each) as "rows", the meshing times as "surface"
+    return {"rows": rows, "surface": [{k: _value(v) for k, v in r.items()} for r in surf]}
 
 
 def _surface_times(counts) -> list[dict]:
