@@ -176,15 +176,16 @@ def liquid_depth(zbuf: U32, za: F2, buf: BUF, box: I1, sc: ti.i32):
     same result as testing every splat."""
     FW, FH = buf.shape[0], buf.shape[1]
     half = sc // 2
-    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-        b = zbuf[x, y]
-        z = 0.0
-        if b != ti.u32(0xFFFFFFFF):
-            z = ti.bit_cast(b, ti.f32)
-            if z >= depth_of(buf, ti.min(x * sc + half, FW - 1), ti.min(y * sc + half, FH - 1)):
-                z = 0.0
-            zbuf[x, y] = ti.u32(0xFFFFFFFF)
-        za[x, y] = z
+    for x in range(box[0], box[2] + 1):
+        for y in range(box[1], box[3] + 1):
+            b = zbuf[x, y]
+            z = 0.0
+            if b != ti.u32(0xFFFFFFFF):
+                z = ti.bit_cast(b, ti.f32)
+                if z >= depth_of(buf, ti.min(x * sc + half, FW - 1), ti.min(y * sc + half, FH - 1)):
+                    z = 0.0
+                zbuf[x, y] = ti.u32(0xFFFFFFFF)
+            za[x, y] = z
 
 
 #: the filter takes at most this many samples on each side of a pixel; wider filters step over pixels
@@ -196,42 +197,43 @@ FILTER_TAPS = 6
 def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()):
     """One separable pass of the narrow-range Gaussian along ``axis`` (0 = x, 1 = y)."""
     k = fu[F_K]
-    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-        z0 = src[x, y]
-        out = z0
-        if z0 > 0.0:
-            rpx = lu[L_FILTER] * k
-            if fu[F_ORTHO] < 0.5:
-                rpx = rpx / z0
-            R = ti.min(ti.cast(rpx, ti.i32), ti.cast(lu[L_MAXF], ti.i32))
-            if R >= 1:
-                st = (R + FILTER_TAPS - 1) // FILTER_TAPS     # pixels between samples
-                taps = R // st
-                sigma = ti.max(0.5 * rpx, 0.5)
-                Q = ti.exp(-1.0 * st * st / (2.0 * sigma * sigma))
-                thr = lu[L_RANGE]
-                g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
-                acc, wsum = z0, 1.0
-                c, c0, c1 = x, box[0], box[2]     # samples stay in the box: all liquid is in it
-                if ti.static(axis == 1):
-                    c, c0, c1 = y, box[1], box[3]
-                lo = -ti.min(taps, (c - c0) // st)
-                hi = ti.min(taps, (c1 - c) // st)
-                for j in range(1, taps + 1):
-                    g *= step
-                    step *= Q * Q
-                    for sgn in ti.static((-1, 1)):
-                        if (sgn < 0 and -j >= lo) or (sgn > 0 and j <= hi):
-                            zs = 0.0
-                            if ti.static(axis == 0):
-                                zs = src[x + sgn * j * st, y]
-                            else:
-                                zs = src[x, y + sgn * j * st]
-                            if zs > 0.0 and zs <= z0 + thr:
-                                acc += g * ti.max(zs, z0 - thr)
-                                wsum += g
-                out = acc / wsum
-        dst[x, y] = out
+    for x in range(box[0], box[2] + 1):
+        for y in range(box[1], box[3] + 1):
+            z0 = src[x, y]
+            out = z0
+            if z0 > 0.0:
+                rpx = lu[L_FILTER] * k
+                if fu[F_ORTHO] < 0.5:
+                    rpx = rpx / z0
+                R = ti.min(ti.cast(rpx, ti.i32), ti.cast(lu[L_MAXF], ti.i32))
+                if R >= 1:
+                    st = (R + FILTER_TAPS - 1) // FILTER_TAPS     # pixels between samples
+                    taps = R // st
+                    sigma = ti.max(0.5 * rpx, 0.5)
+                    Q = ti.exp(-1.0 * st * st / (2.0 * sigma * sigma))
+                    thr = lu[L_RANGE]
+                    g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
+                    acc, wsum = z0, 1.0
+                    c, c0, c1 = x, box[0], box[2]     # samples stay in the box: all liquid is in it
+                    if ti.static(axis == 1):
+                        c, c0, c1 = y, box[1], box[3]
+                    lo = -ti.min(taps, (c - c0) // st)
+                    hi = ti.min(taps, (c1 - c) // st)
+                    for j in range(1, taps + 1):
+                        g *= step
+                        step *= Q * Q
+                        for sgn in ti.static((-1, 1)):
+                            if (sgn < 0 and -j >= lo) or (sgn > 0 and j <= hi):
+                                zs = 0.0
+                                if ti.static(axis == 0):
+                                    zs = src[x + sgn * j * st, y]
+                                else:
+                                    zs = src[x, y + sgn * j * st]
+                                if zs > 0.0 and zs <= z0 + thr:
+                                    acc += g * ti.max(zs, z0 - thr)
+                                    wsum += g
+                    out = acc / wsum
+            dst[x, y] = out
 
 
 #: the thickness blur: a box of 2 THICK_BLUR + 1 pixels (at half the liquid's resolution) along x, then y
@@ -245,14 +247,14 @@ def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
     box (at the thickness' resolution) grown by R in y (the y pass reads there)."""
     TW, TH = raw.shape[0], raw.shape[1]
     unit = lu[L_TUNIT] / (2 * R + 1)
-    for tx, ty in ti.ndrange((ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)),
-                             (ti.max(box[1] // 2 - R, 0), ti.min(box[3] // 2 + R + 1, TH))):
-        acc = ti.u32(0)
-        for j in range(-R, R + 1):
-            xs = tx + j
-            if 0 <= xs < TW:
-                acc += raw[xs, ty]
-        dst[tx, ty] = ti.cast(acc, ti.f32) * unit
+    for tx in range(ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)):
+        for ty in range(ti.max(box[1] // 2 - R, 0), ti.min(box[3] // 2 + R + 1, TH)):
+            acc = ti.u32(0)
+            for j in range(-R, R + 1):
+                xs = tx + j
+                if 0 <= xs < TW:
+                    acc += raw[xs, ty]
+            dst[tx, ty] = ti.cast(acc, ti.f32) * unit
 
 
 @cached
@@ -263,21 +265,21 @@ def thickness_blur(src: F2, dst: F2, raw: U32, box: I1, R: ti.i32, axis: ti.temp
     further along the axis: the passes before wrote there). The ``last`` one zeroes ``raw``, the
     splats' sums, for the next draw (the splats write inside the box)."""
     TW, TH = src.shape[0], src.shape[1]
-    for tx, ty in ti.ndrange((ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)),
-                             (ti.max(box[1] // 2 - gy, 0), ti.min(box[3] // 2 + gy + 1, TH))):
-        acc = 0.0
-        for j in range(-R, R + 1):
-            if ti.static(axis == 0):
-                xs = tx + j
-                if 0 <= xs < TW:
-                    acc += src[xs, ty]
-            else:
-                ys = ty + j
-                if 0 <= ys < TH:
-                    acc += src[tx, ys]
-        dst[tx, ty] = acc / (2 * R + 1)
-        if ti.static(last):
-            raw[tx, ty] = ti.u32(0)
+    for tx in range(ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)):
+        for ty in range(ti.max(box[1] // 2 - gy, 0), ti.min(box[3] // 2 + gy + 1, TH)):
+            acc = 0.0
+            for j in range(-R, R + 1):
+                if ti.static(axis == 0):
+                    xs = tx + j
+                    if 0 <= xs < TW:
+                        acc += src[xs, ty]
+                else:
+                    ys = ty + j
+                    if 0 <= ys < TH:
+                        acc += src[tx, ys]
+            dst[tx, ty] = acc / (2 * R + 1)
+            if ti.static(last):
+                raw[tx, ty] = ti.u32(0)
 
 
 @ti.func
@@ -363,41 +365,42 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, sky: F3D, fu: FU, lu: F
     TW, TH = thick.shape[0], thick.shape[1]
     k = fu[F_K]
     persp = fu[F_ORTHO] < 0.5
-    for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-        z = za[x, y]
-        out = ti.u64(0xFFFFFFFFFFFFFFFF)
-        if z > 0.0:
-            n, P, V = _normal(za, fu, box, x, y, z)
-            ndv = ti.max(n.dot(V), 0.0)
-            F0 = lu[L_F0]
-            m = 1.0 - ndv
-            F = F0 + (1.0 - F0) * m * m * m * m * m
-            Rv = 2.0 * ndv * n - V
-            # view -> world: the transpose of the view rotation
-            Rw = vec3(fu[F_VIEW + 0] * Rv.x + fu[F_VIEW + 4] * Rv.y + fu[F_VIEW + 8] * Rv.z,
-                      fu[F_VIEW + 1] * Rv.x + fu[F_VIEW + 5] * Rv.y + fu[F_VIEW + 9] * Rv.z,
-                      fu[F_VIEW + 2] * Rv.x + fu[F_VIEW + 6] * Rv.y + fu[F_VIEW + 10] * Rv.z)
-            refl = _sky(lu, sky, Rw.normalized())
-            t = thick[ti.min(x // 2, TW - 1), ti.min(y // 2, TH - 1)]
-            scale = k
-            if persp:
-                scale = k / z
-            off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -64.0, 64.0)
-            bx = ti.math.clamp(ti.cast(ti.round((x + 0.5 + off.x) * sc - 0.5), ti.i32), 0, FW - 1)
-            by = ti.math.clamp(ti.cast(ti.round((y + 0.5 + off.y) * sc - 0.5), ti.i32), 0, FH - 1)
-            behind = _color_at(buf, fu, bx, by)
-            sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
-            T = ti.exp(-sig * t)
-            scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
-            # what comes through, plus light scattered back by the liquid in its own color, in
-            # proportion to how much of the light behind it is lost
-            body = behind * T + scat * (1.0 - (T.x + T.y + T.z) / 3.0)
-            h = vec3(fu[F_HALF], fu[F_HALF + 1], fu[F_HALF + 2])
-            xh = ti.max(n.dot(h), 0.0)
-            shine = 4.0 * fu[F_SHINE]
-            c = body * (1.0 - F) + refl * F + fu[F_SPEC] * xh / (shine - shine * xh + xh)
-            out = pack(z, c)
-        lcol[x, y] = out
+    for x in range(box[0], box[2] + 1):
+        for y in range(box[1], box[3] + 1):
+            z = za[x, y]
+            out = ti.u64(0xFFFFFFFFFFFFFFFF)
+            if z > 0.0:
+                n, P, V = _normal(za, fu, box, x, y, z)
+                ndv = ti.max(n.dot(V), 0.0)
+                F0 = lu[L_F0]
+                m = 1.0 - ndv
+                F = F0 + (1.0 - F0) * m * m * m * m * m
+                Rv = 2.0 * ndv * n - V
+                # view -> world: the transpose of the view rotation
+                Rw = vec3(fu[F_VIEW + 0] * Rv.x + fu[F_VIEW + 4] * Rv.y + fu[F_VIEW + 8] * Rv.z,
+                          fu[F_VIEW + 1] * Rv.x + fu[F_VIEW + 5] * Rv.y + fu[F_VIEW + 9] * Rv.z,
+                          fu[F_VIEW + 2] * Rv.x + fu[F_VIEW + 6] * Rv.y + fu[F_VIEW + 10] * Rv.z)
+                refl = _sky(lu, sky, Rw.normalized())
+                t = thick[ti.min(x // 2, TW - 1), ti.min(y // 2, TH - 1)]
+                scale = k
+                if persp:
+                    scale = k / z
+                off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -64.0, 64.0)
+                bx = ti.math.clamp(ti.cast(ti.round((x + 0.5 + off.x) * sc - 0.5), ti.i32), 0, FW - 1)
+                by = ti.math.clamp(ti.cast(ti.round((y + 0.5 + off.y) * sc - 0.5), ti.i32), 0, FH - 1)
+                behind = _color_at(buf, fu, bx, by)
+                sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
+                T = ti.exp(-sig * t)
+                scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
+                # what comes through, plus light scattered back by the liquid in its own color, in
+                # proportion to how much of the light behind it is lost
+                body = behind * T + scat * (1.0 - (T.x + T.y + T.z) / 3.0)
+                h = vec3(fu[F_HALF], fu[F_HALF + 1], fu[F_HALF + 2])
+                xh = ti.max(n.dot(h), 0.0)
+                shine = 4.0 * fu[F_SHINE]
+                c = body * (1.0 - F) + refl * F + fu[F_SPEC] * xh / (shine - shine * xh + xh)
+                out = pack(z, c)
+            lcol[x, y] = out
 
 
 @cached
@@ -421,19 +424,56 @@ def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
     bilinear weight falls on liquid pixels). Each image pixel has one thread, so plain stores do."""
     FW, FH = buf.shape[0], buf.shape[1]
     if ti.static(sc == 1):
-        for X, Y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-            v = lcol[X, Y]
-            if v < buf[X, Y]:
-                buf[X, Y] = v
+        for X in range(box[0], box[2] + 1):
+            for Y in range(box[1], box[3] + 1):
+                v = lcol[X, Y]
+                if v < buf[X, Y]:
+                    buf[X, Y] = v
     elif ti.static(sc == 2):
         # the general path below unrolled for 2: image pixel (2x + i, 2y + j) blends liquid columns
         # x - 1 + i, x + i and rows y - 1 + j, y + j, the centre one weighted 3/4, the other 1/4; a
         # pixel whose centre liquid pixel is empty gets at most 7/16 of the weight and stays as it is
-        for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-            if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
+        for x in range(box[0], box[2] + 1):
+            for y in range(box[1], box[3] + 1):
+                if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
+                    col = ti.Matrix.zero(ti.f32, 9, 3)
+                    zs = ti.Vector.zero(ti.f32, 9)
+                    ok = ti.Vector.zero(ti.f32, 9)
+                    for a, b in ti.static(ti.ndrange(3, 3)):
+                        xx, yy = x + a - 1, y + b - 1
+                        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                            v = lcol[xx, yy]
+                            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                                rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+                                col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
+                                col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
+                                col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
+                                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                                ok[a * 3 + b] = 1.0
+                    for i, j in ti.static(ti.ndrange(2, 2)):
+                        X, Y = 2 * x + i, 2 * y + j
+                        if X < FW and Y < FH:
+                            wsum, zsum = 0.0, 0.0
+                            csum = vec3(0.0)
+                            for dx, dy in ti.static(ti.ndrange(2, 2)):
+                                k = ti.static((i + dx) * 3 + (j + dy))
+                                w = ti.static((0.75 if i + dx == 1 else 0.25) * (0.75 if j + dy == 1 else 0.25)) * ok[k]
+                                csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
+                                zsum += w * zs[k]
+                                wsum += w
+                            if wsum >= 0.5:
+                                v = pack(zsum / wsum, csum / (255.0 * wsum))
+                                if v < buf[X, Y]:
+                                    buf[X, Y] = v
+    else:
+        # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
+        # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
+        for x in range(box[0], box[2] + 1):
+            for y in range(box[1], box[3] + 1):
                 col = ti.Matrix.zero(ti.f32, 9, 3)
                 zs = ti.Vector.zero(ti.f32, 9)
                 ok = ti.Vector.zero(ti.f32, 9)
+                anyv = 0
                 for a, b in ti.static(ti.ndrange(3, 3)):
                     xx, yy = x + a - 1, y + b - 1
                     if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
@@ -445,66 +485,32 @@ def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
                             col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
                             zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
                             ok[a * 3 + b] = 1.0
-                for i, j in ti.static(ti.ndrange(2, 2)):
-                    X, Y = 2 * x + i, 2 * y + j
-                    if X < FW and Y < FH:
-                        wsum, zsum = 0.0, 0.0
-                        csum = vec3(0.0)
-                        for dx, dy in ti.static(ti.ndrange(2, 2)):
-                            k = ti.static((i + dx) * 3 + (j + dy))
-                            w = ti.static((0.75 if i + dx == 1 else 0.25) * (0.75 if j + dy == 1 else 0.25)) * ok[k]
-                            csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
-                            zsum += w * zs[k]
-                            wsum += w
-                        if wsum >= 0.5:
-                            v = pack(zsum / wsum, csum / (255.0 * wsum))
-                            if v < buf[X, Y]:
-                                buf[X, Y] = v
-    else:
-        # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
-        # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
-        for x, y in ti.ndrange((box[0], box[2] + 1), (box[1], box[3] + 1)):
-            col = ti.Matrix.zero(ti.f32, 9, 3)
-            zs = ti.Vector.zero(ti.f32, 9)
-            ok = ti.Vector.zero(ti.f32, 9)
-            anyv = 0
-            for a, b in ti.static(ti.ndrange(3, 3)):
-                xx, yy = x + a - 1, y + b - 1
-                if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-                    v = lcol[xx, yy]
-                    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                        rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-                        col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
-                        col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
-                        col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
-                        zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                        ok[a * 3 + b] = 1.0
-                        anyv = 1
-            if anyv:
-                for i, j in ti.ndrange(sc, sc):
-                    X, Y = x * sc + i, y * sc + j
-                    if X < FW and Y < FH:
-                        fx = (i + 0.5) / sc - 0.5     # offset from this liquid pixel's centre, in (-0.5, 0.5)
-                        fy = (j + 0.5) / sc - 0.5
-                        ox, oy = 0, 0                 # the 2x2 block: columns ox, ox + 1 of the 3x3
-                        if fx >= 0.0:
-                            ox = 1
-                        if fy >= 0.0:
-                            oy = 1
-                        ax = fx - (ox - 1)            # weight of the right column
-                        ay = fy - (oy - 1)
-                        wsum, zsum = 0.0, 0.0
-                        csum = vec3(0.0)
-                        for dx, dy in ti.static(ti.ndrange(2, 2)):
-                            k = (ox + dx) * 3 + (oy + dy)
-                            w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay) * ok[k]
-                            csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
-                            zsum += w * zs[k]
-                            wsum += w
-                        if wsum >= 0.5:
-                            v = pack(zsum / wsum, csum / (255.0 * wsum))
-                            if v < buf[X, Y]:
-                                buf[X, Y] = v
+                            anyv = 1
+                if anyv:
+                    for i, j in ti.ndrange(sc, sc):
+                        X, Y = x * sc + i, y * sc + j
+                        if X < FW and Y < FH:
+                            fx = (i + 0.5) / sc - 0.5     # offset from this liquid pixel's centre, in (-0.5, 0.5)
+                            fy = (j + 0.5) / sc - 0.5
+                            ox, oy = 0, 0                 # the 2x2 block: columns ox, ox + 1 of the 3x3
+                            if fx >= 0.0:
+                                ox = 1
+                            if fy >= 0.0:
+                                oy = 1
+                            ax = fx - (ox - 1)            # weight of the right column
+                            ay = fy - (oy - 1)
+                            wsum, zsum = 0.0, 0.0
+                            csum = vec3(0.0)
+                            for dx, dy in ti.static(ti.ndrange(2, 2)):
+                                k = (ox + dx) * 3 + (oy + dy)
+                                w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay) * ok[k]
+                                csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
+                                zsum += w * zs[k]
+                                wsum += w
+                            if wsum >= 0.5:
+                                v = pack(zsum / wsum, csum / (255.0 * wsum))
+                                if v < buf[X, Y]:
+                                    buf[X, Y] = v
 
 
 @cached
