@@ -125,18 +125,25 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                             h = ti.sqrt(1.0 - dx * dx) * rq
                             ya = ti.max(y0, ti.cast(ti.ceil(sy - h - 0.5), ti.i32))
                             yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
-                            for py in range(ya, yb + 1):
-                                dy = (py + 0.5 - sy) * inv
-                                q2 = ti.min(dx * dx + dy * dy, 1.0)
-                                nz = ti.sqrt(1.0 - q2)
-                                d = depth - r * nz
-                                if phase == 0:
-                                    # the nearest splat only: whether it is in front of the opaque
-                                    # frame is tested once per pixel (liquid_depth), not per splat
-                                    b = ti.bit_cast(d, ti.u32)
-                                    if b < zbuf[px, py]:
-                                        ti.atomic_min(zbuf[px, py], b)
-                                else:
+                            if phase == 0:
+                                # the nearest splat only (whether it is in front of the opaque frame is
+                                # tested once per pixel, liquid_depth); a pixel already nearer than this
+                                # column's nearest point of the sphere costs a read and a compare
+                                front = ti.bit_cast(depth - r * (h / rq), ti.u32)
+                                for py in range(ya, yb + 1):
+                                    now = zbuf[px, py]
+                                    if front < now:
+                                        dy = (py + 0.5 - sy) * inv
+                                        q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                        b = ti.bit_cast(depth - r * ti.sqrt(1.0 - q2), ti.u32)
+                                        if b < now:
+                                            ti.atomic_min(zbuf[px, py], b)
+                            else:
+                                for py in range(ya, yb + 1):
+                                    dy = (py + 0.5 - sy) * inv
+                                    q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                    nz = ti.sqrt(1.0 - q2)
+                                    d = depth - r * nz
                                     w = 1.0 - q2
                                     _sprite(buf, acc, buf, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
                                             0.85 * w * w, vec3(dx, dy, nz))
@@ -380,7 +387,7 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, sky: F3D, fu: FU, lu: F
                 Rw = vec3(fu[F_VIEW + 0] * Rv.x + fu[F_VIEW + 4] * Rv.y + fu[F_VIEW + 8] * Rv.z,
                           fu[F_VIEW + 1] * Rv.x + fu[F_VIEW + 5] * Rv.y + fu[F_VIEW + 9] * Rv.z,
                           fu[F_VIEW + 2] * Rv.x + fu[F_VIEW + 6] * Rv.y + fu[F_VIEW + 10] * Rv.z)
-                refl = _sky(lu, sky, Rw.normalized())
+                refl = _sky(lu, sky, Rw)      # unit: the reflection of a unit V about a unit n, rotated
                 t = thick[ti.min(x // 2, TW - 1), ti.min(y // 2, TH - 1)]
                 scale = k
                 if persp:
