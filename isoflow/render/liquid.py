@@ -5,10 +5,13 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
 1. **Splat** (one thread per agent): every non-spray agent writes the depth of its sphere
    (radius ``render.liquid_radius`` times the larger of its drawn radius and half the edge of
    its own volume, mass / the fluid behavior's rest density, so that neighbours overlap) into a
-   ``u32`` depth buffer with ``atomic_min`` (a positive f32's bits order like the number),
-   only where it is in front of what is already drawn; and adds its chord length
-   ``2 r sqrt(1 - q^2)`` to a half-resolution **thickness** buffer. The screen box of the
-   splats is kept, and the pixel passes run over that box only.
+   ``u32`` depth buffer with ``atomic_min`` (a positive f32's bits order like the number; a
+   pixel already nearer than the sphere's nearest point in that column costs a read and a
+   compare); the result is tested against what is already drawn once per pixel; it adds its
+   share of the agent's volume, ``c sqrt(1 - q^2)``, to a half-resolution **thickness** buffer
+   (fixed point, integer atomics; the opaque test skipped when nothing opaque was drawn). The
+   screen box of the splats is kept, and the pixel passes run over that box only (columns in
+   parallel), writing every pixel of it, so no buffer needs clearing between frames.
 2. **Narrow-range filter** (one thread per pixel, x then y, ``render.liquid_iterations``
    times): a Gaussian of radius ``render.liquid_smoothing`` agent radii (in pixels at the
    pixel's depth, at most ``render.liquid_max_filter``); a sample farther than

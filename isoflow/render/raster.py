@@ -34,9 +34,11 @@ How a frame is drawn
 * Transparent meshes, after everything opaque: order-independent blending
   (weighted average of the transparent colors in front of the opaque surface,
   total coverage ``1 - prod(1 - alpha)`` accumulated as a sum of logs).
-* A resolve pass writes the float image (``(W, H)`` y-up, for ``canvas.set_image``)
-  and the ``uint8`` image (``(H, W, 3)`` rows top-first, for video) and clears the
-  buffers for the next frame.
+* A resolve pass writes the ``uint8`` image (``(H, W, 3)`` rows top-first, for video)
+  and clears the buffers for the next frame, walking the image in 16x16 tiles; the
+  blend, additive, bloom, trail and AO buffers are read only in frames that used them.
+  The float image (``(W, H)`` y-up, for ``canvas.set_image``) is made from it when
+  :attr:`Renderer.image` is asked for.
 
 Kernel arguments are ndarrays and scalars only (a struct argument costs
 ~75 us of Python per launch here); camera and light travel in one small f32
