@@ -88,8 +88,9 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
         if size > 0.0:
             r = size * lu[L_RADIUS]
         dens = f1[DENSITY, i]
-        spray = lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS] and \
-            f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
+        spray = False
+        if lu[L_SPRAY_DENS] > 0.0 and dens > 0.0 and dens < lu[L_SPRAY_DENS]:   # the speed only then
+            spray = f3[VEL, i].norm() > lu[L_SPRAY_SPEED]
         # the liquid's length: the larger of the drawn radius and half the edge of the agent's
         # own volume (mass / the fluid's rest density), so thinly drawn fluids close up
         vol = 4.18879 * r * r * r
@@ -163,6 +164,23 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                         # in fixed-point steps of L_TUNIT
                         chord = 3.0 * vol / (6.2831853 * r * r) / lu[L_TUNIT]
                         behind = lu[L_BEHIND] > 0.5     # anything opaque drawn that may hide the agent
+                        if hr < THICK_POINT:
+                            # a splat this small against the blur (2 THICK_BLUR + 1 pixels): all of it
+                            # where its centre is, bilinearly (the disc's sum, c 2 pi hr^2 / 3)
+                            if 0.0 <= sx < W and 0.0 <= sy < H and (not behind or depth - r < depth_of(
+                                    buf, ti.min(ti.cast(sx, ti.i32) * sc + half, FW - 1),
+                                    ti.min(ti.cast(sy, ti.i32) * sc + half, FH - 1))):
+                                total = chord * 2.0943951 * hr * hr
+                                cu, cv = hx - 0.5, hy - 0.5
+                                i0 = ti.cast(ti.floor(cu), ti.i32)
+                                j0 = ti.cast(ti.floor(cv), ti.i32)
+                                wa, wb = cu - i0, cv - j0
+                                for di, dj in ti.static(ti.ndrange(2, 2)):
+                                    ii, jj = i0 + di, j0 + dj
+                                    if 0 <= ii < TW and 0 <= jj < TH:
+                                        w = (wa if di else 1.0 - wa) * (wb if dj else 1.0 - wb)
+                                        ti.atomic_add(thick[ii, jj], ti.cast(total * w + 0.5, ti.u32))
+                            tx1 = tx0 - 1       # no disc
                         for tx in range(tx0, tx1 + 1):
                             ex = (tx + 0.5 - hx) * hinv
                             if ex * ex < 1.0:
@@ -248,17 +266,21 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
 
 #: the thickness blur: a box of 2 THICK_BLUR + 1 pixels (at half the liquid's resolution) along x, then y
 THICK_BLUR = 3
+#: splats of a smaller radius than this (in thickness pixels) add their volume at their centre
+#: (bilinearly) rather than as a disc: the blur is wider than the disc by far
+THICK_POINT = 2.0
 
 
 @cached
 @ti.kernel
 def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
     """The x pass of the thickness blur: from the splats' fixed-point sums to world units, over the
-    box (at the thickness' resolution) grown by R in y (the y pass reads there)."""
+    box (at the thickness' resolution, one pixel more around it: a splat's centre share may land
+    there) grown by R in y (the y pass reads there)."""
     TW, TH = raw.shape[0], raw.shape[1]
     unit = lu[L_TUNIT] / (2 * R + 1)
-    for tx in range(ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)):
-        for ty in range(ti.max(box[1] // 2 - R, 0), ti.min(box[3] // 2 + R + 1, TH)):
+    for tx in range(ti.max(box[0] // 2 - 1, 0), ti.min(box[2] // 2 + 2, TW)):
+        for ty in range(ti.max(box[1] // 2 - R - 1, 0), ti.min(box[3] // 2 + R + 2, TH)):
             acc = ti.u32(0)
             for j in range(-R, R + 1):
                 xs = tx + j
@@ -271,12 +293,12 @@ def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
 @ti.kernel
 def thickness_blur(src: F2, dst: F2, raw: U32, box: I1, R: ti.i32, axis: ti.template(), gy: ti.i32,
                    last: ti.template()):
-    """One more box pass along ``axis`` over the box grown by ``gy`` pixels in y (reads reach R
+    """One more box pass along ``axis`` over the box (and a pixel) grown by ``gy`` pixels in y (reads reach R
     further along the axis: the passes before wrote there). The ``last`` one zeroes ``raw``, the
     splats' sums, for the next draw (the splats write inside the box)."""
     TW, TH = src.shape[0], src.shape[1]
-    for tx in range(ti.max(box[0] // 2, 0), ti.min(box[2] // 2 + 1, TW)):
-        for ty in range(ti.max(box[1] // 2 - gy, 0), ti.min(box[3] // 2 + gy + 1, TH)):
+    for tx in range(ti.max(box[0] // 2 - 1, 0), ti.min(box[2] // 2 + 2, TW)):
+        for ty in range(ti.max(box[1] // 2 - gy - 1, 0), ti.min(box[3] // 2 + gy + 2, TH)):
             acc = 0.0
             for j in range(-R, R + 1):
                 if ti.static(axis == 0):
