@@ -165,8 +165,8 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                         chord = 3.0 * vol / (6.2831853 * r * r) / lu[L_TUNIT]
                         behind = lu[L_BEHIND] > 0.5     # anything opaque drawn that may hide the agent
                         if hr < THICK_POINT:
-                            # a splat this small against the blur (2 THICK_BLUR + 1 pixels): all of it
-                            # where its centre is, bilinearly (the disc's sum, c 2 pi hr^2 / 3)
+                            # a splat this small against the blur: all of it where its centre is,
+                            # bilinearly (the disc's sum, c 2 pi hr^2 / 3)
                             if 0.0 <= sx < W and 0.0 <= sy < H and (not behind or depth - r < depth_of(
                                     buf, ti.min(ti.cast(sx, ti.i32) * sc + half, FW - 1),
                                     ti.min(ti.cast(sy, ti.i32) * sc + half, FH - 1))):
@@ -264,23 +264,24 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
             dst[x, y] = out
 
 
-#: the thickness blur: a box of 2 THICK_BLUR + 1 pixels (at half the liquid's resolution) along x, then y
+#: the thickness blur: a box of 2 THICK_BLUR + 1 pixels (at half the liquid's resolution), twice along
+#: x, then twice along y
 THICK_BLUR = 3
 #: splats of a smaller radius than this (in thickness pixels) add their volume at their centre
-#: (bilinearly) rather than as a disc: the blur is wider than the disc by far
-THICK_POINT = 2.0
+#: (bilinearly) rather than as a disc: the blur (about a Gaussian of sigma 2.8 pixels) is wider
+THICK_POINT = 4.5
 
 
 @cached
 @ti.kernel
-def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
-    """The x pass of the thickness blur: from the splats' fixed-point sums to world units, over the
-    box (at the thickness' resolution, one pixel more around it: a splat's centre share may land
-    there) grown by R in y (the y pass reads there)."""
+def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32, gx: ti.i32, gy: ti.i32):
+    """The first x pass of the thickness blur, from the splats' fixed-point sums to world units, over
+    the box (at the thickness' resolution, and a pixel: a splat's centre share may land there)
+    grown by ``gx``, ``gy`` pixels (the passes after read there)."""
     TW, TH = raw.shape[0], raw.shape[1]
     unit = lu[L_TUNIT] / (2 * R + 1)
-    for tx in range(ti.max(box[0] // 2 - 1, 0), ti.min(box[2] // 2 + 2, TW)):
-        for ty in range(ti.max(box[1] // 2 - R - 1, 0), ti.min(box[3] // 2 + R + 2, TH)):
+    for tx in range(ti.max(box[0] // 2 - gx - 1, 0), ti.min(box[2] // 2 + gx + 2, TW)):
+        for ty in range(ti.max(box[1] // 2 - gy - 1, 0), ti.min(box[3] // 2 + gy + 2, TH)):
             acc = ti.u32(0)
             for j in range(-R, R + 1):
                 xs = tx + j
@@ -293,9 +294,9 @@ def thickness_raw(raw: U32, dst: F2, lu: FU, box: I1, R: ti.i32):
 @ti.kernel
 def thickness_blur(src: F2, dst: F2, raw: U32, box: I1, R: ti.i32, axis: ti.template(), gy: ti.i32,
                    last: ti.template()):
-    """One more box pass along ``axis`` over the box (and a pixel) grown by ``gy`` pixels in y (reads reach R
-    further along the axis: the passes before wrote there). The ``last`` one zeroes ``raw``, the
-    splats' sums, for the next draw (the splats write inside the box)."""
+    """One more box pass along ``axis`` over the box (and a pixel) grown by ``gy`` pixels in y (its
+    reads reach R further along the axis: the passes before wrote there). The ``last`` one zeroes
+    ``raw``, the splats' sums, for the next draw (the splats write inside the box and a pixel)."""
     TW, TH = src.shape[0], src.shape[1]
     for tx in range(ti.max(box[0] // 2 - 1, 0), ti.min(box[2] // 2 + 2, TW)):
         for ty in range(ti.max(box[1] // 2 - gy - 1, 0), ti.min(box[3] // 2 + gy + 2, TH)):
@@ -669,7 +670,10 @@ class LiquidPass:
         liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
         liquid_depth(self.zbuf, self.za, buf, self.box, sc)
         R = THICK_BLUR
-        thickness_raw(self.thick, self.thick2, lu, self.box, R)
+        # two box passes along each axis (about a Gaussian of sigma 2.8 thickness pixels)
+        thickness_raw(self.thick, self.thick2, lu, self.box, R, R, 2 * R)
+        thickness_blur(self.thick2, self.thick3, self.thick, self.box, R, 0, 2 * R, False)
+        thickness_blur(self.thick3, self.thick2, self.thick, self.box, R, 1, R, False)
         thickness_blur(self.thick2, self.thick3, self.thick, self.box, R, 1, 0, True)
         for _ in range(int(iterations)):
             liquid_filter(self.za, self.zb, fu, lu, self.box, 0)
