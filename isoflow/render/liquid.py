@@ -245,13 +245,12 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
                     c, c0, c1 = x, box[0], box[2]     # samples stay in the box: all liquid is in it
                     if ti.static(axis == 1):
                         c, c0, c1 = y, box[1], box[3]
-                    lo = -ti.min(taps, (c - c0) // st)
-                    hi = ti.min(taps, (c1 - c) // st)
                     for j in range(1, taps + 1):
                         g *= step
                         step *= Q * Q
                         for sgn in ti.static((-1, 1)):
-                            if (sgn < 0 and -j >= lo) or (sgn > 0 and j <= hi):
+                            cs = c + sgn * j * st
+                            if c0 <= cs <= c1:
                                 zs = 0.0
                                 if ti.static(axis == 0):
                                     zs = src[x + sgn * j * st, y]
