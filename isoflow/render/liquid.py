@@ -126,14 +126,15 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
                     for px in range(x0, x1 + 1):
                         dx = (px + 0.5 - sx) * inv
                         if dx * dx < 1.0:
-                            h = ti.sqrt(1.0 - dx * dx) * rq
+                            s1 = ti.sqrt(1.0 - dx * dx)
+                            h = s1 * rq
                             ya = ti.max(y0, ti.cast(ti.ceil(sy - h - 0.5), ti.i32))
                             yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
                             if phase == 0:
                                 # the nearest splat only (whether it is in front of the opaque frame is
                                 # tested once per pixel, liquid_depth); a pixel already nearer than this
                                 # column's nearest point of the sphere costs a read and a compare
-                                front = ti.bit_cast(depth - r * (h / rq), ti.u32)
+                                front = ti.bit_cast(depth - r * s1, ti.u32)
                                 for py in range(ya, yb + 1):
                                     now = zbuf[px, py]
                                     if front < now:
