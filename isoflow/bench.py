@@ -100,7 +100,8 @@ def dam_break(radius: float, boundary: str = "wall_weights", stiffness: float = 
     params = {"smoothing": h, "stiffness": stiffness, "viscosity": 10.0, **solver_params}
     f.behave(make_solver(solver, **params), b.Gravity())
     if boundary != "none":
-        from .behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
+        from .behaviors.boundary import MirrorParticles, VirtualParticles, WallWeights
+        from .geometry import Box
         tank = Box(size=(4.0, 3.0, 1.5), center=(0.0, 1.5, 0.0))
         method = {"wall_weights": WallWeights, "virtual_particles": VirtualParticles,
                   "mirror_particles": MirrorParticles}[boundary]
@@ -112,7 +113,7 @@ def time_steps(st, steps: int, warmup: int = 5) -> float:
     """Seconds per substep, timed over ``steps`` after ``warmup`` (compilation)."""
     import taichi as ti
     for _ in range(warmup):
-        st.substep(st.stable_dt() if not st._dirty else 1e-4)
+        st.substep(st.stable_dt() if not st.dirty else 1e-4)
     ti.sync()
     t = time.perf_counter()
     for _ in range(steps):
@@ -349,7 +350,8 @@ def part_flock(args) -> None:
 def part_tap(args) -> None:
     """A tap running into a jar holding ~45k agents (50k capacity: the oldest are recycled)."""
     from . import Stage, behaviors as b
-    from .behaviors.boundary import Jar, WallWeights
+    from .behaviors.boundary import WallWeights
+    from .geometry import Jar
     from .behaviors.fluid import block_mass
     s_, h = 0.025, 0.05
     cap = 12_000 if args.quick else 50_000
@@ -649,7 +651,7 @@ def _pbf_fixed_frame(args) -> list[dict]:
             for _ in range(frames):
                 st.step(1.0 / 30.0)
                 its.append(fl.solver_stats().get("iterations", 0))
-                if sk._boundaries:
+                if sk.stage.boundaries() is not None:
                     leaked = max(leaked, sk.boundaries().leaked(f.positions, 0.5 * (f.get("mass").mean()
                                                                                     / fl.rest_density) ** (1 / 3)))
                 comps.append(_compression(f, fl.rest_density)[0])
@@ -657,7 +659,7 @@ def _pbf_fixed_frame(args) -> list[dict]:
             status = f"blew up: {str(e)[:60]}"
         sec = time.perf_counter() - t
         rows.append({"scene": sketch, "dt": round(1 / 30, 5), "frames": frames, "agents": f.n, "status": status,
-                     "leaked": int(leaked) if sk._boundaries else None, "iterations": float(np.mean(its or [0])),
+                     "leaked": int(leaked) if sk.stage.boundaries() is not None else None, "iterations": float(np.mean(its or [0])),
                      "mean_compression": float(np.mean(comps or [0])), "ms_per_frame": 1e3 * sec / frames})
     print(_table([{"PBF at dt = 1/30 s": r["scene"], "agents": f"{r['agents']:,}", "frames": r["frames"],
                    "status": r["status"], "leaked": "-" if r["leaked"] is None else r["leaked"],

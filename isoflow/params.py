@@ -15,9 +15,10 @@ never recompiles a kernel.
 from __future__ import annotations
 
 import difflib
+import inspect
 import math
 import numbers
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class Param:
             (bool, int, float, str, or a tuple of numbers for a vector).
         min, max: inclusive bounds (for vectors, per component).
         choices: the allowed values (for strings, and optionally numbers).
-        doc: one line saying what it does, with the seed's equation if any.
+        doc: one line saying what it does, with the ISO report's equation if any.
         rebuild: changing it needs the sketch's setup() to run again
             (particle counts, which boundary method, ...).
         length: for vectors given as lists, the number of components.
@@ -237,17 +238,77 @@ def declared_params(cls: type) -> dict[str, Param]:
     return out
 
 
+def _annotation(p: Param) -> Any:
+    """The Python type a Param takes, for signatures (``Literal[...]`` for choices)."""
+    if p.choices is not None:
+        return Literal[p.choices]
+    if p.kind == "vec":
+        return tuple[(float,) * p.length]
+    return {"bool": bool, "int": int, "float": float, "str": str}[p.kind]
+
+
+def params_signature(func: Any, params: dict[str, Param]) -> inspect.Signature:
+    """``func``'s signature (an ``__init__``, ``self`` dropped) with its ``**kwargs`` replaced by
+    one keyword-only parameter per declared Param, with its default and type.
+
+    What ``help()``, ``inspect.signature`` and editors that ask the running interpreter show;
+    the call itself still goes through ``**kwargs`` and :meth:`Parametrized.set_param` (which
+    names an unknown parameter and the closest valid ones)."""
+    sig = inspect.signature(func)
+    kept = [q for q in sig.parameters.values() if q.name != "self"]
+    if not any(q.kind is inspect.Parameter.VAR_KEYWORD for q in kept):
+        return sig.replace(parameters=kept)
+    kept = [q for q in kept if q.kind is not inspect.Parameter.VAR_KEYWORD]
+    taken = {q.name for q in kept}
+    added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=p.default, annotation=_annotation(p))
+             for name, p in params.items() if name not in taken]
+    return sig.replace(parameters=kept + added)
+
+
+def params_doc(params: dict[str, Param], indent: str = "    ") -> str:
+    """A docstring section listing the declared Params: name, default, valid values, doc."""
+    if not params:
+        return ""
+    lines = ["Parameters (keyword arguments; in presets ``<swarm>.<behavior>.<name>``):", ""]
+    for name, p in params.items():
+        lines.append(f"{indent}{name} = {_fmt(p.default)}  ({p.describe()})")
+        if p.doc:
+            lines.append(f"{indent}{indent}{p.doc}")
+    return "\n".join(lines)
+
+
+def with_params_doc(doc: str | None, params: dict[str, Param]) -> str:
+    """``doc`` (a class docstring) followed by :func:`params_doc`, indented as ``doc`` is."""
+    doc = inspect.cleandoc(doc or "")
+    section = params_doc(params)
+    return f"{doc}\n\n{section}" if doc and section else doc or section
+
+
 class Bound:
     """Marks a value read from a sketch's Param so that behaviors can follow it.
 
-    ``b.Fluid(stiffness=self.stiffness)`` inside ``setup()`` links the fluid's
-    stiffness to the sketch's: when the sketch parameter changes (live window,
-    preset), the behavior follows without a rebuild.
+    The one rule of linking: a sketch Param read as ``self.<name>`` inside the sketch and given
+    *unchanged* to a behavior parameter, as a constructor keyword (``b.Fluid(stiffness=self.stiffness)``)
+    or by assignment (``fluid.stiffness = self.stiffness``), links the two: when the sketch
+    parameter changes (live window, preset, OSC), the behavior follows without a rebuild.
+    Anything computed from it is a copy taken once: ``float(self.x)``, ``2 * self.x``,
+    ``self.x + 1``. :func:`link` says "linked" in the code and refuses a value that cannot link;
+    ``Sketch.linked(name)`` lists what follows a sketch parameter.
     """
 
     __slots__ = ()
     owner: Any
     param_name: str
+
+
+def link(value: Any) -> Any:
+    """``value``, which must be a sketch Param read as ``self.<name>``: the behavior parameter it is
+    given to follows that sketch parameter (see :class:`Bound` for the rule). A plain value
+    (a number, ``float(self.x)``, ``2 * self.x``) raises :class:`ParamError`: it would be a copy."""
+    if not isinstance(value, Bound):
+        raise ParamError(f"link({_fmt(value)}): only a sketch parameter read as self.<name> can be linked "
+                         f"(this is {_kind_of(value)}, a copy); pass self.<name> itself")
+    return value
 
 
 def _bound_type(base: type) -> type:
@@ -307,6 +368,15 @@ class Parametrized:
 
     def _get_param(self, name: str) -> Any:
         return self._values[name]
+
+    def raw(self, name: str) -> Any:
+        """The stored value of parameter ``name``: validated, plain (never the linking wrapper
+        that a sketch's attribute read gives), what presets save and sliders show."""
+        try:
+            return self._values[name]
+        except KeyError:
+            raise ParamError(f"unknown parameter {self._key(name)!r} of {type(self).__name__}; "
+                             f"{did_you_mean(name, self.params())}") from None
 
     def set_param(self, name: str, value: Any) -> None:
         decl = self.params()

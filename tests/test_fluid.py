@@ -1,4 +1,4 @@
-"""SPH fluid (seed sections 2-3): conservation, symmetry, stability, live parameters."""
+"""SPH fluid (ISO report sections 2-3): conservation, symmetry, stability, live parameters."""
 import numpy as np
 import pytest
 
@@ -90,7 +90,7 @@ def test_interior_lattice_density_is_rest_density():
 
 
 def test_seed_demo_rest_density_gives_no_initial_pressure():
-    # seed appendix: h = 1/3 - 0.01 below the spacing 1/3, rho0 = m W(0): agents see only themselves
+    # ISO report appendix: h = 1/3 - 0.01 below the spacing 1/3, rho0 = m W(0): agents see only themselves
     h, m = 1 / 3 - 0.01, 0.1
     st = Stage()
     f = st.swarm("fluid", 432)
@@ -188,7 +188,8 @@ def test_passes_grouped_by_cell_equal_one_agent_at_a_time(monkeypatch, walls, ce
     the GPU layout: the same results up to float rounding."""
     import isoflow.space as space_module
     from isoflow.behaviors import Gravity
-    from isoflow.behaviors.boundary import Box, MirrorParticles, VirtualParticles, WallWeights
+    from isoflow.behaviors.boundary import MirrorParticles, VirtualParticles, WallWeights
+    from isoflow.geometry import Box
 
     def run(by_cell, steps):
         monkeypatch.setattr(space_module, "BY_CELL", by_cell)

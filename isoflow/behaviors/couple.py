@@ -7,7 +7,7 @@ the same :class:`~isoflow.space.GridSpace` (``stage.swarm(..., space="water")``)
 
 * :class:`CarriedByFluid` -- agents (fish) in an SPH fluid feel the fluid's
   velocity, interpolated at their positions with the poly6 kernel of the fluid
-  (seed eqs. 5-6 and 13)::
+  (ISO report eqs. 5-6 and 13)::
 
       u(x) = sum_j m_j / rho_j  v_j  W_poly6(x - x_j, h)
 
@@ -38,98 +38,105 @@ from ..kernels import coefficient_values, coeffs_from, poly6, poly6_grad
 from ..params import Param
 from ..space import GridND, cell_coord, load_grid, reach, row_range
 from ..swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
-from ..uniforms import Uniforms
+from ..uniforms import Derived, UniformLayout, Uniforms
 from .base import Behavior
 from ..launch import cached
 
 vec3 = ti.math.vec3
 UNI = ti.types.ndarray(dtype=ti.f32, ndim=1)
 
-# uniform block: kernel constants (6), then the coupling's values
-U_DRAG, U_REACT, U_NORM, U_VOL, U_STRENGTH, U_LOOK = 8, 9, 10, 11, 12, 13
+# uniform blocks: kernel constants (6), then the coupling's values; laid out from the Params after the
+# classes (CARRIED_U, AVOID_U)
 U_LEN = 16
 
 
 @ti.func
-def _volume(b1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
+def _volume(other1: ti.template(), j: ti.i32, fixed: ti.f32) -> ti.f32:
     v = fixed
     if fixed <= 0.0:
-        v = b1[MASS, j] / ti.max(b1[DENSITY, j], 1e-12)
+        v = other1[MASS, j] / ti.max(other1[DENSITY, j], 1e-12)
     return v
 
 
 @cached
 @ti.kernel
-def _carried(a3: ND3, a1: ND1, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
+def _carried(agents3: ND3, agents1: ND1, n_agents: ti.i32, other3: ND3, other1: ND1, other_cells: IDX, grid: GridND,
+             u: UNI, serial: ti.template()):
+    """The agents (``agents3``, ``agents1``: their vec3 and scalar rows) take the other swarm's
+    interpolated velocity (``other3``, ``other1``, binned by ``other_cells``) and push it back."""
     ti.loop_config(serialize=serial)
-    for i in range(na):
+    for i in range(n_agents):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
-        k = coeffs_from(u, 0)
-        drag, react, norm = u[U_DRAG], u[U_REACT], u[U_NORM]
-        xi = a3[POS, i]
+        k = coeffs_from(u, CARRIED_U.kernel)
+        drag, react, norm = u[CARRIED_U.drag], u[CARRIED_U.reaction], u[CARRIED_U.normalize]
+        xi = agents3[POS, i]
         c = cell_coord(xi, g)
         R = reach(k.h, g)
         S = 0.0
         U = vec3(0.0)
         for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-            b, e = row_range(bcs, g, c, dy, dz, R)
+            b, e = row_range(other_cells, g, c, dy, dz, R)
             for j in range(b, e):
-                d = xi - b3[POS, j]
+                d = xi - other3[POS, j]
                 r2 = d.dot(d)
                 if r2 < k.h2:
-                    w = _volume(b1, j, 0.0) * poly6(r2, k)
+                    w = _volume(other1, j, 0.0) * poly6(r2, k)
                     S += w
-                    U += w * b3[VEL, j]
+                    U += w * other3[VEL, j]
         if S > 0.0:
             uf = U
             if norm != 0.0:
                 uf = U / S
-            ai = drag * (uf - a3[VEL, i])
-            a3[ACC, i] += ai
+            ai = drag * (uf - agents3[VEL, i])
+            agents3[ACC, i] += ai
             if react != 0.0:
-                F = (react * a1[MASS, i]) * ai
+                F = (react * agents1[MASS, i]) * ai
                 for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-                    b, e = row_range(bcs, g, c, dy, dz, R)
+                    b, e = row_range(other_cells, g, c, dy, dz, R)
                     for j in range(b, e):
-                        d = xi - b3[POS, j]
+                        d = xi - other3[POS, j]
                         r2 = d.dot(d)
                         if r2 < k.h2:
-                            w = _volume(b1, j, 0.0) * poly6(r2, k) / S
-                            ti.atomic_add(b3[ACC, j], (-w / b1[MASS, j]) * F)
+                            w = _volume(other1, j, 0.0) * poly6(r2, k) / S
+                            ti.atomic_add(other3[ACC, j], (-w / other1[MASS, j]) * F)
 
 
 @cached
 @ti.kernel
-def _avoid(a3: ND3, na: ti.i32, b3: ND3, b1: ND1, bcs: IDX, grid: GridND, u: UNI, serial: ti.template()):
+def _avoid(agents3: ND3, n_agents: ti.i32, other3: ND3, other1: ND1, other_cells: IDX, grid: GridND, u: UNI,
+           serial: ti.template()):
+    """The agents steer down the gradient of the other swarm's colour field."""
     ti.loop_config(serialize=serial)
-    for i in range(na):
+    for i in range(n_agents):
         g = load_grid(grid)  # per agent, into registers (see fluid._density_pass)
-        k = coeffs_from(u, 0)
-        fixed = u[U_VOL]
-        scale = -u[U_STRENGTH] * k.h
-        look = u[U_LOOK]
+        k = coeffs_from(u, AVOID_U.kernel)
+        fixed = u[AVOID_U.agent_volume]
+        scale = -u[AVOID_U.strength] * k.h
+        look = u[AVOID_U.lookahead]
         grad = vec3(0.0)
-        npts = 2 if look * a3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
+        npts = 2 if look * agents3[VEL, i].norm() > 1e-3 * k.h else 1   # at rest the probe is the agent
         for p in range(npts):
-            xi = a3[POS, i]
+            xi = agents3[POS, i]
             if p == 1:
-                xi += a3[VEL, i] * look     # the probe ahead: feel a surface before crossing it
+                xi += agents3[VEL, i] * look     # the probe ahead: feel a surface before crossing it
             c = cell_coord(xi, g)
             R = reach(k.h, g)
             for dz, dy in ti.ndrange((-R, R + 1), (-R, R + 1)):
-                b, e = row_range(bcs, g, c, dy, dz, R)
+                b, e = row_range(other_cells, g, c, dy, dz, R)
                 for j in range(b, e):
-                    d = xi - b3[POS, j]
+                    d = xi - other3[POS, j]
                     r2 = d.dot(d)
                     if r2 < k.h2:
-                        grad += _volume(b1, j, fixed) * poly6_grad(d, r2, k)
-        a3[ACC, i] += scale * grad
+                        grad += _volume(other1, j, fixed) * poly6_grad(d, r2, k)
+        agents3[ACC, i] += scale * grad
 
 
 class _Coupling(Behavior):
     """Common part: the other swarm (object or name), the shared space, the smoothing length."""
 
     smoothing = Param(0.0, min=0.0, max=1e6, doc="kernel support h (0: the other swarm's fluid smoothing)")
+    #: the subclass's uniform layout (CARRIED_U, AVOID_U below)
+    layout: UniformLayout
 
     def __init__(self, other, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
@@ -169,7 +176,7 @@ class _Coupling(Behavior):
         if sp is None or o.space is not sp:
             raise ParamError(f"{self.param_prefix}: swarms {s.name!r} and {o.name!r} must share one grid space "
                              f"(create both with stage.swarm(..., space=<the same name>))")
-        self.uniforms.set(0, coefficient_values(self.h()))
+        self.layout.put(self.uniforms, kernel=coefficient_values(self.h()))
         return o, sp
 
 
@@ -193,7 +200,7 @@ class CarriedByFluid(_Coupling):
         o, sp = self._arrays()
         if not o.n:
             return
-        self.uniforms.set(U_DRAG, [self.drag, self.reaction, 1.0 if self.normalize else 0.0])
+        CARRIED_U.put(self.uniforms, drag=self.drag, reaction=self.reaction, normalize=self.normalize)
         # the reaction scatters with atomics onto the fluid: serial on the CPU keeps it reproducible
         serial = backend.on_cpu() if self.reaction > 0 else backend.serial(s.n, heavy=True)
         _carried(s.f3, s.f1, s.n, o.f3, o.f1, sp.cell_start(o), sp.grid, self.uniforms.sync(), serial)
@@ -217,5 +224,14 @@ class AvoidSwarm(_Coupling):
         o, sp = self._arrays()
         if not o.n:
             return
-        self.uniforms.set(U_VOL, [self.agent_volume, self.strength, self.lookahead])
+        AVOID_U.put(self.uniforms, agent_volume=self.agent_volume, strength=self.strength, lookahead=self.lookahead)
         _avoid(s.f3, s.n, o.f3, o.f1, sp.cell_start(o), sp.grid, self.uniforms.sync(), backend.serial(s.n, heavy=True))
+
+
+#: the couplings' uniform blocks (see :class:`isoflow.uniforms.UniformLayout`): the kernel constants of the
+#: shared smoothing length, then the Params the kernels read
+_KERNEL = Derived("kernel", 6, "h, h^2 and the constants of eqs. 13-15 (isoflow.kernels.coefficient_values)")
+CARRIED_U = CarriedByFluid.layout = UniformLayout(CarriedByFluid, [_KERNEL, "drag", "reaction", "normalize"],
+                                                  size=U_LEN)
+AVOID_U = AvoidSwarm.layout = UniformLayout(AvoidSwarm, [_KERNEL, "agent_volume", "strength", "lookahead"],
+                                            size=U_LEN)

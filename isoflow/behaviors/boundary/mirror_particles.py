@@ -1,4 +1,4 @@
-"""Mirror particles, virtual particles of type II (seed sections 2.1.3 and 4.1.3).
+"""Mirror particles, virtual particles of type II (ISO report sections 2.1.3 and 4.1.3).
 
 For every agent closer than the cut-off to a planar wall (within the wall's
 rectangle, padded by the cut-off), a mirror particle is
@@ -6,7 +6,7 @@ placed symmetrically on the other side of the wall, with the agent's mass,
 density and pressure and the opposite velocity (no-slip). An agent in a corner
 of a box gets up to 3 mirrors, one per wall (section 4.1.3).
 
-The seed could not make mirrors take part in the time step that created them
+The ISO report could not make mirrors take part in the time step that created them
 (section 4.1.3, "additional approximation errors"): ISO updated agent by agent.
 Here one step is
 
@@ -21,7 +21,7 @@ so every sum of the step sees the mirrors of that step.
 
 A lone agent, or one at a free surface, has less than the rest density and so
 no pressure (negative pressure is clamped): its mirror alone cannot push it
-back. The seed used type I particles' repulsion beside the mirrors; here the
+back. The ISO report used type I particles' repulsion beside the mirrors; here the
 agent and its own mirror repel with eq. 7 (``repulsion``, ``contact``) once
 they are closer than a spacing, that is once the agent is closer than half a
 spacing to the wall.
@@ -38,7 +38,7 @@ import taichi as ti
 from ...errors import GeometryError
 from ...params import Param
 from ...swarm import ACC, AGE, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, VEL
-from ..fluid import U_MFRICTION, Fluid, FluidBoundary
+from ..fluid import U as FLUID_U, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached
 
@@ -62,7 +62,7 @@ def _wall(planes: ti.template(), p: ti.i32, x: ti.math.vec3, pad: ti.f32):
 @cached
 @ti.kernel
 def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, cutoff: ti.f32,
-                  m3: ND3, m1: ND1, mi: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
+                  mirror3: ND3, mirror1: ND1, mirror_ids: NDI, src_row: ti.i32, per: ti.i32, no_slip: ti.i32,
                   serial: ti.template()):
     ti.loop_config(serialize=serial)
     for i in range(n):
@@ -72,19 +72,19 @@ def _make_mirrors(f3: ND3, f1: ND1, n: ti.i32, planes: PLANES, nplanes: ti.i32, 
             d, nrm, covered = _wall(planes, p, x, cutoff)
             if 0.0 <= d < cutoff and covered and k < per:
                 slot = per * i + k
-                m3[POS, slot] = x - 2.0 * d * nrm
+                mirror3[POS, slot] = x - 2.0 * d * nrm
                 v = f3[VEL, i]
-                m3[VEL, slot] = -v if no_slip else v - 2.0 * v.dot(nrm) * nrm
-                m1[MASS, slot] = f1[MASS, i]
-                m1[AGE, slot] = 0.0
-                m1[LIFETIME, slot] = 1.0
-                mi[src_row, slot] = i
-                mi[ID, slot] = slot
+                mirror3[VEL, slot] = -v if no_slip else v - 2.0 * v.dot(nrm) * nrm
+                mirror1[MASS, slot] = f1[MASS, i]
+                mirror1[AGE, slot] = 0.0
+                mirror1[LIFETIME, slot] = 1.0
+                mirror_ids[src_row, slot] = i
+                mirror_ids[ID, slot] = slot
                 k += 1
         for q in range(k, per):
             slot = per * i + q
-            m1[AGE, slot] = 0.0
-            m1[LIFETIME, slot] = -1.0   # dead: dropped by the binning
+            mirror1[AGE, slot] = 0.0
+            mirror1[LIFETIME, slot] = -1.0   # dead: dropped by the binning
 
 
 @cached
@@ -129,12 +129,12 @@ def _project(f3: ND3, n: ti.i32, planes: PLANES, nplanes: ti.i32, dmin: ti.f32, 
 
 @cached
 @ti.kernel
-def _copy_state(f1: ND1, m1: ND1, mi: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
+def _copy_state(f1: ND1, mirror1: ND1, mirror_ids: NDI, src_row: ti.i32, n: ti.i32, serial: ti.template()):
     ti.loop_config(serialize=serial)
     for j in range(n):
-        i = mi[src_row, j]
-        m1[DENSITY, j] = f1[DENSITY, i]
-        m1[PRESSURE, j] = f1[PRESSURE, i]
+        i = mirror_ids[src_row, j]
+        mirror1[DENSITY, j] = f1[DENSITY, i]
+        mirror1[PRESSURE, j] = f1[PRESSURE, i]
 
 
 class MirrorParticles(FluidBoundary):
@@ -148,7 +148,7 @@ class MirrorParticles(FluidBoundary):
     cutoff = Param(1.0, min=0.05, max=4.0, doc="agents closer than cutoff x h to a wall get a mirror")
     per_agent = Param(3, min=1, max=6, doc="most mirrors per agent (3 in a box corner, section 4.1.3)")
     wall = Param("no_slip", choices=("no_slip", "free_slip"),
-                 doc="mirror velocity: opposite (no-slip, the seed's) or reflected in the wall (free-slip)")
+                 doc="mirror velocity: opposite (no-slip, the ISO report's) or reflected in the wall (free-slip)")
     repulsion = Param(0.01, min=0.0, max=100.0,
                       doc="least D of eq. 7 (agent-mirror), as a fraction of c^2; D >= |v|max^2 (0: off)")
     contact = Param(1.0, min=0.05, max=10.0,
@@ -188,9 +188,8 @@ class MirrorParticles(FluidBoundary):
         st, sp = self.stage, s.space
         name = f"{s.name}_{self.name}"
         if self.mirrors is not None:
-            st.swarms.pop(self.mirrors.name, None)
-            sp.remove(self.mirrors)
-        st.swarms.pop(name, None)
+            st.remove_swarm(self.mirrors.name)
+        st.remove_swarm(name)
         self.mirrors = st.swarm(name, want, space=sp, static=True)
         self.mirrors.add_param("source", 1, 0, dtype="int")
         self.mirrors.may_die = True
@@ -206,7 +205,7 @@ class MirrorParticles(FluidBoundary):
         s, m = self.swarm, self.mirrors
         per = self.per_agent
         row = m.attrs["source"].row
-        m.n = s.n * per
+        m.resize(s.n * per)     # the kernel fills every slot; empty ones are dropped below
         _make_mirrors(s.f3, s.f1, s.n, self._planes, self._nplanes, self.cutoff * fluid.smoothing,
                       m.f3, m.f1, m.i1, row, per, int(self.wall == "no_slip"), backend.serial(s.n))
         m.space.bin_swarm(m)   # drops the empty slots, sorts mirrors by cell
@@ -218,7 +217,7 @@ class MirrorParticles(FluidBoundary):
 
     def fluid_slots(self, fluid: Fluid, dt: float) -> dict:
         m = self.mirrors
-        fluid.uniforms.set(U_MFRICTION, 2.0 if self.wall == "no_slip" else 0.0)
+        FLUID_U.put(fluid.uniforms, mirror_friction=2.0 if self.wall == "no_slip" else 0.0)
         return {"mp": (True, m.f3, m.f1, m.space.cell_start(m)), "mp_source": (m.i1, m.attrs["source"].row)}
 
     def after_forces(self, fluid: Fluid, dt: float) -> None:
@@ -250,8 +249,6 @@ class MirrorParticles(FluidBoundary):
 
     def detach(self) -> None:
         if self.mirrors is not None and self.stage is not None:
-            self.stage.swarms.pop(self.mirrors.name, None)
-            if self.mirrors.space is not None:
-                self.mirrors.space.remove(self.mirrors)
+            self.stage.remove_swarm(self.mirrors.name)
             self.mirrors = None
         super().detach()

@@ -1,4 +1,4 @@
-"""Wall weight functions: Harada, Koshizuka & Kawaguchi 2007 (seed section 6.1, eqs. 16-19).
+"""Wall weight functions: Harada, Koshizuka & Kawaguchi 2007 (ISO report section 6.1, eqs. 16-19).
 
 The boundary is a signed distance field (section 6.1.1): phi(x) > 0 in the
 fluid's free space, the wall normal n = grad phi / |grad phi|. No boundary
@@ -15,7 +15,7 @@ length, as functions of the distance d to the wall, and tabulated:
   pressure force with the agent's own pressure mirrored onto the wall particles,
   ``a_i += 2 (p_i / rho_i^2) rho0 Z_grad(phi_i) n``; it balances the pressure of
   the fluid above a floor (hydrostatics);
-* eq. 18, the pressure term of the seed: an agent closer than ``d`` to the wall
+* eq. 18, the pressure term of the ISO report: an agent closer than ``d`` to the wall
   is pushed back by the penetration, ``f_i = m_i (d - phi_i) n / dt^2``. This
   "force" is a position correction in disguise (it scales with 1/dt^2, so it
   cannot enter the adaptive step's acceleration bound without driving dt to
@@ -47,8 +47,8 @@ import taichi as ti
 
 from ...params import Param
 from ...swarm import ND3, POS, VEL
-from ...sdf import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
-from ..fluid import UNI, Fluid, FluidBoundary, U_SDF, U_WDMAX
+from ...geometry.device import SDF3, DistanceGrid, sdf_info, sdf_normal, sdf_value
+from ..fluid import U as FLUID_U, UNI, Fluid, FluidBoundary
 from .common import as_boundaries, fluid_of, fluid_spacing, geometry_of
 from ...launch import cached
 
@@ -60,13 +60,13 @@ NZ = 64
 def _push_back(f3: ND3, n: ti.i32, sdf: SDF3, u: UNI, d: ti.f32, inv_dt: ti.f32, serial: ti.template()):
     """Eq. 18 integrated over the step: x += (d - phi) n, and the velocity into the wall, at
     most (d - phi) / dt, is taken away (never added: see the module docstring)."""
-    si = sdf_info(u, U_SDF)
+    sdf_grid = sdf_info(u, FLUID_U.sdf)
     ti.loop_config(serialize=serial)
     for i in range(n):
         x = f3[POS, i]
-        phi = sdf_value(sdf, si, x)
+        phi = sdf_value(sdf, sdf_grid, x)
         if phi < d:
-            nrm = sdf_normal(sdf, si, x)
+            nrm = sdf_normal(sdf, sdf_grid, x)
             f3[POS, i] = x + (d - phi) * nrm
             v = f3[VEL, i]
             vn = v.dot(nrm)
@@ -121,7 +121,7 @@ def wall_tables(h: float, spacing: float, nz: int = NZ) -> np.ndarray:
 
 
 class WallWeights(FluidBoundary):
-    """Harada 2007 wall weight functions (seed eqs. 16-19) on a signed distance field."""
+    """Harada 2007 wall weight functions (ISO report eqs. 16-19) on a signed distance field."""
 
     default_name = "walls"
     reads = ("pos", "vel", "density", "pressure")
@@ -131,7 +131,7 @@ class WallWeights(FluidBoundary):
                     doc="fluid lattice spacing of the wall particles (figure 6); 0: (m/rho0)^(1/3)")
     wall_distance = Param(0.5, min=0.0, max=10.0,
                           doc="d of eq. 18 in spacings: closer agents are pushed back by (d - phi) n / dt^2")
-    push = Param(True, doc="apply eq. 18's push-back (the seed's wall pressure term)")
+    push = Param(True, doc="apply eq. 18's push-back (the ISO report's wall pressure term)")
     pressure_term = Param(True, doc="wall part of the symmetric pressure force with mirrored pressure")
     friction = Param(1.0, min=0.0, max=100.0, doc="scale of the wall viscosity term Z_visc of eq. 17")
     sdf_cell = Param(0.5, min=0.05, max=4.0, doc="distance grid cell in units of the smoothing length")
@@ -192,9 +192,9 @@ class WallWeights(FluidBoundary):
         zt = self.tables(fluid)
         h, s = fluid.smoothing, self._spacing(fluid)
         u = fluid.uniforms
-        u.set(U_WDMAX, [h, (NZ - 1) / h, NZ, self.wall_distance * s, int(self.push),
-                        int(self.pressure_term), self.friction])
-        u.set(U_SDF, self.grid.info())
+        FLUID_U.put(u, wall_table_range=h, wall_table_inv_step=(NZ - 1) / h, wall_table_samples=NZ,
+                    wall_push_distance=self.wall_distance * s, wall_push=int(self.push),
+                    wall_pressure_term=int(self.pressure_term), wall_friction=self.friction, sdf=self.grid.info())
         return {"ww": (True, sdf, zt)}
 
     def after_step(self, dt: float) -> None:

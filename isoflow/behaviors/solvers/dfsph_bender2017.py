@@ -11,13 +11,15 @@ bounded only by the CFL condition on velocity, not by a sound speed:
 
 Both use the factor of eq. 9 (2017), here written with ``k_i = kappa_i / rho_i``::
 
-    1 / alpha_i = |sum_j m_j grad W_ij + g_b|^2 + m_i sum_j m_j |grad W_ij|^2
+    1 / alpha_i = S_i . (S_i + (c - 1) g_b) + m_i sum_j m_j |grad W_ij|^2,   S_i = sum_j m_j grad W_ij + g_b
     k_i = (rho*_i - rho0) alpha_i / dt^2            (constant density, eq. 11)
     k_i = (D rho_i / Dt) alpha_i / dt               (divergence, eq. 13)
-    v_i -= dt [ sum_j m_j (k_i + k_j) grad W_ij + k_i g_b ]      (eqs. 12, 14)
+    v_i -= dt [ sum_j m_j (k_i + k_j) grad W_ij + c k_i g_b ]      (eqs. 12, 14)
 
 with the predicted density ``rho*_i = rho_i + dt sum_j m_j (v_i - v_j) . grad W_ij
-+ dt g_b . v_i`` (eq. 10). Both solves are Jacobi iterations over all agents at
++ dt g_b . v_i`` (eq. 10). The walls push back with ``c`` = 1.5 times the agent's own k
+(:data:`~isoflow.behaviors.solvers.incompressible.WALL_MIRROR`: between none of the walls' own
+pressure and full mirroring). Both solves are Jacobi iterations over all agents at
 once, each one pass for the velocity update and one for the residual (one
 launch), until the mean compression residual over the fluid is below the
 tolerance (at least ``min_iterations``), or ``max_iterations`` are spent: then
@@ -61,12 +63,12 @@ from ...kernels import coeffs_from, cubic_from
 from ...integrate import flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
-from ...space import GridND, load_grid
+from ...space import LANES, GridND, cell_group, cell_rows, grouped_by_cell, load_grid, reach
 from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
-from ...sdf import SDF3
-from ..fluid import U_MFRICTION, U_MU, U_RHO0, UNI, ZTAB
+from ...geometry.device import SDF3
+from ..fluid import U as FLUID_U, UNI, ZTAB
 from .incompressible import (B4, F1, GW, NBR, STATS, U_SOLVER, U_XSPH, V3, U_CUBIC, ImplicitSolver, boundary_terms, gather,
-                             gather_mirrors, heavy_block, serial)
+                             WALL_MIRROR, gather_chunk, gather_mirrors, heavy_block, serial)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -81,40 +83,49 @@ U_OMEGA = U_SOLVER + 1
 
 
 @ti.func
-def _begin_agent(i: ti.i32, f3: ti.template(), f1: ti.template(), cs: ti.template(), grid: ti.template(),
-                 u: ti.template(), nbr: ti.template(), nn: ti.template(), gw: ti.template(), alpha: ti.template(),
-                 bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
-                 use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
-                 use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
-                 use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32):
-    """:func:`_begin_pass` for agent i; returns its neighbour count."""
-    g = load_grid(grid)
-    k = coeffs_from(u, 0)
-    cw = cubic_from(u, U_CUBIC)
-    xi = f3[POS, i]
-    rho, S, Q, cnt, av, ax = gather(i, xi, f3, f1, cs, g, k, cw, nbr, gw, True, viscous)
+def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.i32, av: vec3, ax: vec3,
+                  div: ti.f32, f3: ti.template(), f1: ti.template(), g: ti.template(), k: ti.template(),
+                  cw: ti.template(), u: ti.template(), nbr: ti.template(), nn: ti.template(), gw: ti.template(),
+                  alpha: ti.template(), bnd: ti.template(), viscous: ti.template(), w3: ti.template(),
+                  use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
+                  use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
+                  use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32,
+                  divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32):
+    """:func:`_begin_pass` for agent i after its fluid sums (:func:`gather`): the walls' terms,
+    the factor, the rows; returns its neighbour count."""
     rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
                                 mi, msrc)
     if ti.static(use_mp):   # mirrors as ghost agents in the lists
-        mr, mS, mQ, mc, cnt = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw)
+        mr, mS, mQ, mc, cnt2, mdiv = gather_mirrors(i, xi, cnt, m3, m1, mcs, mi, msrc, g, k, cw, nbr, gw, f3)
+        cnt = cnt2
+        div += mdiv
         rho += mr
         S += mS
         Q += mQ
-        cb += mc * u[U_MFRICTION] / u[U_RHO0]
+        cb += mc * u[FLUID_U.mirror_friction] / u[FLUID_U.rest_density]
     rho += rb
     S += gb
-    den = S.dot(S) + Q
+    # the walls push back with WALL_MIRROR k_i (see _kick): the diagonal of the solve is then
+    # S . (S + (c - 1) g_b) + Q (kept positive)
+    den = ti.max(S.dot(S + (WALL_MIRROR - 1.0) * gb), 0.0) + Q
     # an agent with (almost) no neighbours and no wall has no factor: den is ~(rho/h)^2 times
     # the neighbour count in a full neighbourhood
     alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
     f1[DENSITY, i] = rho
     nn[i] = cnt
     bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
+    if ti.static(divergence):
+        # the divergence solve's warm start (see _iteration): the impulse of the last step for
+        # the agents compressing now (D rho / Dt > 0, not at a free surface), none for the others
+        k0 = 0.0
+        if rho >= u[U_SURFACE] * u[FLUID_U.rest_density] and div + gb.dot(f3[VEL, i]) > 0.0:
+            k0 = warm * f1[kvrow, i] / dt
+        kk[i] = k0
     acc = vec3(0.0)
     if ti.static(viscous):     # eq. 11 (with the walls' friction) and XSPH, rest volumes m_j / rho0
-        rho0 = u[U_RHO0]
+        rho0 = u[FLUID_U.rest_density]
         vi = f3[VEL, i]
-        acc = (u[U_MU] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
+        acc = (u[FLUID_U.viscosity] / rho0) * (av / rho0 - cb * vi)   # m_i m_j / rho0^2: symmetric, momentum kept
         w3[i] = (u[U_XSPH] / rho0) * ax
     f3[ACC, i] = acc
     return cnt
@@ -126,37 +137,74 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                 alpha: F1, bnd: B4, stats: STATS, viscous: ti.template(), w3: V3, serial: ti.template(),
                 use_bp: ti.template(), b3: ND3, b1: ND1, bcs: IDX,
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
-                use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32) -> ti.i32:
+                use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32,
+                divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32,
+                by_cell: ti.template()) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
     m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
-    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). Returns the largest
+    (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). With ``divergence``, the
+    divergence solve's warm start into ``kk`` from the row ``kvrow`` (the rate of compression is
+    summed over the same neighbours: one pass less than a start of its own). Returns the largest
     neighbour count beyond the lists' width, or 0 (the lists then grow and the pass reruns).
     One agent an iteration, no reduction: in blocks of agents (one atomic a block) Taichi's CPU
     range-for gave this pass 1.5 ms more (measured)."""
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
     for i in range(n):
-        cnt = _begin_agent(i, f3, f1, cs, grid, u, nbr, nn, gw, alpha, bnd, viscous, w3,
-                           use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc)
-        if cnt > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
-            ti.atomic_max(stats[0], ti.cast(cnt, ti.f32))
+        g = load_grid(grid)
+        k = coeffs_from(u, FLUID_U.kernel)
+        cw = cubic_from(u, U_CUBIC)
+        first, last = i, i + 1
+        most = 0
+        if ti.static(by_cell):
+            c, last = cell_group(cs, g, i, f3[POS, i])   # nothing to do unless i begins its cell
+            if last > i and reach(k.h, g) == 1:
+                B, E = cell_rows(cs, g, c, k.h)
+                base = i
+                while base < last:
+                    rho, Sx, Sy, Sz, Q, cnt, avx, avy, avz, axx, axy, axz, dv = gather_chunk(
+                        base, last, B, E, f3, f1, k, cw, nbr, gw, viscous, divergence)
+                    for l in ti.static(range(LANES)):
+                        a = base + l
+                        if a < last:
+                            got = _finish_agent(a, f3[POS, a], rho[l], vec3(Sx[l], Sy[l], Sz[l]), Q[l], cnt[l],
+                                                vec3(avx[l], avy[l], avz[l]), vec3(axx[l], axy[l], axz[l]), dv[l],
+                                                f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd, viscous, w3,
+                                                use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
+                                                divergence, kk, kvrow, dt, warm)
+                            most = ti.max(most, got)
+                    base += LANES
+                last = i    # done
+        for a in range(first, last):
+            xa = f3[POS, a]
+            rho, S, Q, cnt, av, ax, div = gather(a, xa, f3, f1, cs, g, k, cw, nbr, gw, True, viscous, divergence)
+            got = _finish_agent(a, xa, rho, S, Q, cnt, av, ax, div, f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd,
+                                viscous, w3, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
+                                divergence, kk, kvrow, dt, warm)
+            most = ti.max(most, got)
+        if most > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
+            ti.atomic_max(stats[0], ti.cast(most, ti.f32))
     return ti.cast(stats[0], ti.i32)
 
 
 @ti.func
 def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
           gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
-          mirrors: ti.template(), serial: ti.template()):
+          mirrors: ti.template(), serial: ti.template(), fresh: ti.template()):
     """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
     changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
-    density solve, dt for the divergence: what carries over to the next step's warm start)."""
+    density solve, dt for the divergence: what carries over to the next step's warm start), or
+    with ``fresh`` (a solve's first kick) start it."""
     ti.loop_config(serialize=serial)
     for i in range(n):
         ki = kk[i]
-        f1[krow, i] += ki * dtp
+        if ti.static(fresh):
+            f1[krow, i] = ki * dtp
+        else:
+            f1[krow, i] += ki * dtp
         cnt = ti.min(nn[i], nbr.shape[1])
         b = bnd[i]
-        a = ki * vec3(b[0], b[1], b[2])
+        a = (WALL_MIRROR * ki) * vec3(b[0], b[1], b[2])
         for t in range(cnt):
             j = nbr[i, t]
             if ti.static(mirrors):
@@ -171,7 +219,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
               mirrors: ti.template()):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
     (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     vi = f3[VEL, i]
     cnt = ti.min(nn[i], nbr.shape[1])
     b = bnd[i]
@@ -199,11 +247,13 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 @ti.kernel
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
-               warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template()) -> ti.f32:
+               warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template(),
+               fresh: ti.template()) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
-    With ``start``, the warm start: agents compressed before any pressure get ``warm`` times
-    the previous step's dt-free pressure, the others none. Then the kick of the pending
+    With ``start`` (the density solve), the warm start: every agent gets ``warm`` times the
+    previous step's pressure (the divergence solve's warm start is made by the begin pass, and
+    its first iteration is ``fresh``: the kick restarts the row). Then the kick of the pending
     change of k (:func:`_kick`), then the residual r at the new velocities and the relaxed,
     projected Jacobi update of each agent's total k for the step:
     ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)`` (eqs. 11 and 13, both r alpha / dt^2;
@@ -213,13 +263,9 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     if ti.static(start):
         ti.loop_config(serialize=serial)
         for i in range(n):
-            k0 = warm * f1[krow, i] / dtp
-            if ti.static(not density):     # the divergence solve: only agents compressing at the start
-                if _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors) <= 0.0:
-                    k0 = 0.0
-            kk[i] = k0
+            kk[i] = warm * f1[krow, i] / dtp
             f1[krow, i] = 0.0
-    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial)
+    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial, fresh)
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
     for blk in range((n + block - 1) // block):
@@ -326,7 +372,9 @@ class DFSPH(ImplicitSolver):
         cs = sp.cell_start(s)
         while True:
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
-                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots)
+                               ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots,
+                               bool(self.divergence), ws["k"], s.attrs[ROW_KAPPA_V].row, dt,
+                               self.WARM_DIVERGENCE if self.warm_start else 0.0, grouped_by_cell())
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)
@@ -377,7 +425,8 @@ class DFSPH(ImplicitSolver):
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
-                             dt, dtp, density, it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser) * scale
+                             dt, dtp, density, density and it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser,
+                             not density and it == 0) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1

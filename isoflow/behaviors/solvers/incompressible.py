@@ -66,17 +66,17 @@ from ...kernels import (coefficient_values, coeffs_from, cubic, cubic_from, cubi
                         cubic_np, cubic_values, cubic_w_dw, viscosity_lap)
 from ...launch import cached
 from ...params import Param
-from ...sdf import sdf_info, sdf_value_normal
-from ...space import cell_coord, reach, row_span
+from ...geometry.device import sdf_info, sdf_value_normal
+from ...space import LANES, cell_coord, chunk_lanes, reach, row_span, vecL
 from ...swarm import ACC, DENSITY, IDX, MASS, ND1, ND3, POS, VEL
 from ...uniforms import Uniforms
 from ..boundary.common import fluid_spacing
-from ..fluid import (U_BFRICTION, U_BSCALE, U_MFRICTION, U_MU, U_RHO0, U_SDF, UNI, ZV, boundary_slots, wall_params,
-                     ztable)
+from ..fluid import U as FLUID_U, UNI, ZV, boundary_slots, wall_params, ztable
 from ..solver import FluidSolver
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
+ivecL = ti.types.vector(LANES, ti.i32)
 #: the wall weight tables' rows of the cubic kernel: the wall's density share and its gradient
 ZC, ZCG = 3, 4
 #: the cubic spline's constants (1/h, and its scaled factors) in the uniform block
@@ -85,6 +85,19 @@ U_CUBIC = 56
 U_XSPH = 48               # XSPH coefficient c
 U_SOLVER = 49             # the solver's own values from here
 U_SIZE = 64
+
+#: the share of the agent's own pressure the walls push back with (DFSPH: v_i -= dt c k_i g_b; PBF:
+#: dx_i += c lambda_i g_b / rho0). With
+#: c = 1 (the walls' pressure zero, as in Akinci-style boundaries) a uniform pressure presses an
+#: agent into the wall, since the fluid side pushes with (k_i + k_j); full mirroring (c = 2,
+#: k_b = k_i) balances a uniform pressure at a lattice-consistent wall (S_fluid = -g_b). Measured
+#: (resting 1 x 0.5 x 1 m tank, spacing s = 0.05, 2 s; the dam break of ``isoflow bench --only
+#: simtime``): c = 1 rests the first layer at 0.66 s/2 from a wall-weight floor (0.78 s/2 over
+#: virtual particles), and the dam break's mean compression is 0.142%, max 3.5%, mostly in the
+#: two layers at the walls; c = 2 rests it at 1.15 s/2 and the resting tank jitters (median speed
+#: 0.07 m/s against 0.04); c = 1.5 rests it at 0.97 s/2 (0.95 s/2 over virtual particles), where
+#: the walls' tables and calibration put it, with the dam break at 0.110%, max 2.0%.
+WALL_MIRROR = 1.5
 
 NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
 GW = ti.types.ndarray(dtype=vec3, ndim=2)
@@ -131,24 +144,24 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
                    use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(),
                    msrc: ti.i32):
     """The walls' (rho_b, g_b, c_b) at ``xi`` (see the module docstring), each method one section."""
-    rho0 = u[U_RHO0]
+    rho0 = u[FLUID_U.rest_density]
     cw = cubic_from(u, U_CUBIC)
     rho = 0.0
     gb = vec3(0.0)
     cb = 0.0
     if ti.static(use_bp):       # virtual particles, type I
         r, gg, c = _particle_terms(i, xi, b3, b1, bcs, g, k, cw, False, mi, msrc)
-        sc = u[U_BSCALE]        # their share calibrated on a flat wall (VirtualParticles.density_scale)
+        sc = u[FLUID_U.virtual_density_scale]   # their share calibrated on a flat wall (VirtualParticles.density_scale)
         rho += sc * r
         gb += sc * gg
-        cb += c * u[U_BFRICTION] / rho0
+        cb += c * u[FLUID_U.virtual_friction] / rho0
     if ti.static(use_mp):       # mirror particles, type II, as wall particles at rest
         r, gg, c = _particle_terms(i, xi, m3, m1, mcs, g, k, cw, True, mi, msrc)
         rho += r
         gb += gg
-        cb += c * u[U_MFRICTION] / rho0
+        cb += c * u[FLUID_U.mirror_friction] / rho0
     if ti.static(use_ww):       # wall weights, Harada 2007
-        si = sdf_info(u, U_SDF)
+        si = sdf_info(u, FLUID_U.sdf)
         wp = wall_params(u)
         phi, nrm = sdf_value_normal(sdf, si, xi)
         if phi < wp.dmax:
@@ -161,7 +174,7 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
 @ti.func
 def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
            k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(), record_gw: ti.template(),
-           viscous: ti.template()):
+           viscous: ti.template(), divergence: ti.template()):
     """One agent's fluid sums over the grid: rho (eq. 6), S = sum m_j grad W, Q = m_i sum m_j
     |grad W|^2; records the neighbours (and with ``record_gw`` their m_j grad W_ij) into row i
     of ``nbr`` / ``gw``. Returns the count too, which may exceed the row (the caller grows it).
@@ -169,7 +182,8 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
     and ``sum_j m_j W (v_j - v_i)``, for the caller to divide by rho0: the rest volumes
     m_j / rho0 stand for m_j / rho_j (the fluid is incompressible to the solver's tolerance,
     and the neighbours' summation densities are not known yet when the pass reaches agent i):
-    one pass instead of two."""
+    one pass instead of two. With ``divergence``, also the fluid's part of the density's rate of
+    change ``sum_j m_j grad W_ij . (v_i - v_j)`` (DFSPH's divergence residual at the start)."""
     mi = f1[MASS, i]
     vi = f3[VEL, i]
     rho = 0.0
@@ -177,6 +191,7 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
     Q = 0.0
     av = vec3(0.0)
     ax = vec3(0.0)
+    dv = 0.0
     cnt = 0
     cap = nbr.shape[1]
     c = cell_coord(xi, g)
@@ -195,30 +210,106 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
                     gv = (mj * dwr) * d                        # m_j grad W_ij
                     S += gv
                     Q += mj * dwr * dwr * r2                   # m_j |grad W|^2, times m_i below
-                    if ti.static(viscous):
-                        dv = f3[VEL, j] - vi
-                        av += (mj * k.visc_lap * (k.h - r)) * dv
-                        ax += (mj * w) * dv
+                    if ti.static(viscous or divergence):
+                        vij = f3[VEL, j] - vi
+                        if ti.static(viscous):
+                            av += (mj * k.visc_lap * (k.h - r)) * vij
+                            ax += (mj * w) * vij
+                        if ti.static(divergence):
+                            dv -= gv.dot(vij)
                     if cnt < cap:
                         nbr[i, cnt] = j
                         if ti.static(record_gw):
                             gw[i, cnt] = gv
                     cnt += 1
-    return rho, S, Q * mi, cnt, av, ax
+    return rho, S, Q * mi, cnt, av, ax, dv
+
+
+@ti.func
+def gather_chunk(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(), f3: ti.template(),
+                 f1: ti.template(), k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(),
+                 viscous: ti.template(), divergence: ti.template()):
+    """:func:`gather` (with ``record_gw``) for the up to LANES agents ``base ..`` of one cell at
+    once, over the nine row ranges ``B``, ``E`` they share (:func:`isoflow.space.cell_rows`):
+    each candidate is loaded once and tested against every lane; a lane it reaches gets the
+    same terms, in the same order, as :func:`gather` gives that agent alone (so the lists and
+    sums are the same bits). Returns per lane (one vector component each) rho, S (three
+    vectors), Q (times the lane's mass), the count, the viscous and XSPH sums (three vectors
+    each) and the rate of compression, as :func:`gather`."""
+    X, Y, Z = chunk_lanes(base, last, f3, POS, 1.0e10)
+    VX, VY, VZ = chunk_lanes(base, last, f3, VEL, 0.0)
+    rho = vecL(0.0)
+    Sx, Sy, Sz = vecL(0.0), vecL(0.0), vecL(0.0)
+    Q = vecL(0.0)
+    cnt = ivecL(0)
+    avx, avy, avz = vecL(0.0), vecL(0.0), vecL(0.0)
+    axx, axy, axz = vecL(0.0), vecL(0.0), vecL(0.0)
+    dv = vecL(0.0)
+    cap = nbr.shape[1]
+    for rr in ti.static(range(9)):
+        for j in range(B[rr], E[rr]):
+            pj = f3[POS, j]
+            dx, dy, dz = X - pj[0], Y - pj[1], Z - pj[2]
+            r2 = dx * dx + dy * dy + dz * dz
+            near = r2[0] < k.h2
+            for l in ti.static(range(1, LANES)):
+                near = near or r2[l] < k.h2
+            if near:
+                mj = f1[MASS, j]
+                vj = vec3(0.0)
+                if ti.static(viscous or divergence):
+                    vj = f3[VEL, j]
+                for l in ti.static(range(LANES)):
+                    if r2[l] < k.h2:
+                        r = ti.sqrt(r2[l])
+                        w, dwr = cubic_w_dw(r, cw)
+                        rho[l] += mj * w
+                        if base + l != j:
+                            d = vec3(dx[l], dy[l], dz[l])
+                            gv = (mj * dwr) * d
+                            Sx[l] += gv[0]
+                            Sy[l] += gv[1]
+                            Sz[l] += gv[2]
+                            Q[l] += mj * dwr * dwr * r2[l]
+                            if ti.static(viscous or divergence):
+                                vij = vj - vec3(VX[l], VY[l], VZ[l])
+                                if ti.static(viscous):
+                                    c1 = mj * k.visc_lap * (k.h - r)
+                                    avx[l] += c1 * vij[0]
+                                    avy[l] += c1 * vij[1]
+                                    avz[l] += c1 * vij[2]
+                                    c2 = mj * w
+                                    axx[l] += c2 * vij[0]
+                                    axy[l] += c2 * vij[1]
+                                    axz[l] += c2 * vij[2]
+                                if ti.static(divergence):
+                                    dv[l] -= gv.dot(vij)
+                            c = cnt[l]
+                            if c < cap:
+                                nbr[base + l, c] = j
+                                gw[base + l, c] = gv
+                            cnt[l] = c + 1
+    for l in ti.static(range(LANES)):
+        if base + l < last:
+            Q[l] *= f1[MASS, base + l]
+    return rho, Sx, Sy, Sz, Q, cnt, avx, avy, avz, axx, axy, axz, dv
 
 
 @ti.func
 def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.template(), mcs: ti.template(),
                    mi: ti.template(), msrc: ti.i32, g: ti.template(), k: ti.template(), cw: ti.template(),
-                   nbr: ti.template(), gw: ti.template()):
+                   nbr: ti.template(), gw: ti.template(), f3: ti.template()):
     """DFSPH's mirrors as ghost agents: each mirror b within h of agent i is recorded in i's list
     as ``-(source + 1)`` with m_b grad W_ib, so that the solves see it move and push with its
-    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count); the
-    agent's own mirror responds to its own k twice (S counts it twice)."""
+    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count, the
+    mirrors' part of the density's rate of change); the agent's own mirror responds to its own k
+    twice (S counts it twice)."""
     rho = 0.0
     S = vec3(0.0)
     Q = 0.0
     c = 0.0
+    dv = 0.0
+    vi = f3[VEL, i]
     cap = nbr.shape[1]
     cc = cell_coord(xi, g)
     R = reach(k.h, g)
@@ -233,6 +324,7 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
                 rho += m * cubic(r2, cw)
                 gv = m * cubic_grad(d, r2, cw)
                 c += m * viscosity_lap(ti.sqrt(r2), k)
+                dv += gv.dot(vi + f3[VEL, src])      # the mirror moves at -v_source
                 if src == i:
                     S += 2.0 * gv
                 else:
@@ -242,7 +334,7 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
                     nbr[i, cnt] = -(src + 1)
                     gw[i, cnt] = gv
                 cnt += 1
-    return rho, S, Q, c, cnt
+    return rho, S, Q, c, cnt, dv
 
 
 @ti.func
@@ -281,7 +373,7 @@ def viscous_acc(i: ti.i32, f3: ti.template(), f1: ti.template(), k: ti.template(
         r2 = d.dot(d)
         if r2 < k.h2:
             av += (f1[MASS, j] / f1[DENSITY, j] * viscosity_lap(ti.sqrt(r2), k)) * (f3[VEL, j] - vi)
-    return (u[U_MU] / f1[DENSITY, i]) * (av - cb * vi)    # the report's eq. 11 with eq. 12
+    return (u[FLUID_U.viscosity] / f1[DENSITY, i]) * (av - cb * vi)    # the report's eq. 11 with eq. 12
 
 
 @cached
@@ -290,7 +382,7 @@ def viscosity_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, bnd: 
     """acc += :func:`viscous_acc` (eq. 11) for every agent."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cnt = ti.min(nn[i], nbr.shape[1])
         f3[ACC, i] += viscous_acc(i, f3, f1, k, u, nbr, cnt, bnd[i][3])
 
@@ -303,7 +395,7 @@ def xsph_pass(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, w: V3, ser
     momentum is kept), all from the same velocities (Jacobi)."""
     ti.loop_config(serialize=serial)
     for i in range(n):
-        k = coeffs_from(u, 0)
+        k = coeffs_from(u, FLUID_U.kernel)
         cw = cubic_from(u, U_CUBIC)
         xi, vi = f3[POS, i], f3[VEL, i]
         ax = vec3(0.0)
@@ -438,8 +530,8 @@ class ImplicitSolver(FluidSolver):
 
     def _write_uniforms(self) -> None:
         u = self.uniforms
-        u.set(0, coefficient_values(self.smoothing))
-        u.set(U_RHO0, [self.rest_density, 0.0, 0.0, 0.0, 0.0, self.viscosity, 1.0])
+        FLUID_U.put(u, kernel=coefficient_values(self.smoothing), rest_density=self.rest_density,
+                    viscosity=self.viscosity, gradient_factor=1.0)
         u.set(U_XSPH, [self.xsph])
         s = fluid_spacing(self) if self.swarm is not None and self.swarm.n else 0.5 * self.smoothing
         key = (round(s, 12), round(self.smoothing, 12))
