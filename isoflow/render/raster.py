@@ -288,22 +288,32 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
                                 dx = (px + 0.5 - sx) * inv
                                 if dx * dx < 1.0:
                                     # the disc's rows in this column: pixel centres within +-h of sy
-                                    h = ti.sqrt(1.0 - dx * dx) * rp
+                                    s1 = ti.sqrt(1.0 - dx * dx)
+                                    h = s1 * rp
                                     ya = ti.max(y0, ti.cast(ti.ceil(sy - h - 0.5), ti.i32))
                                     yb = ti.min(y1, ti.cast(ti.floor(sy + h - 0.5), ti.i32))
+                                    # the column's nearest point of the sphere: a pixel already nearer
+                                    # costs a read and a compare
+                                    front = ti.cast(ti.bit_cast(depth - r * s1, ti.u32), ti.u64) << ti.u64(32)
                                     for py in range(ya, yb + 1):
-                                        dy = (py + 0.5 - sy) * inv
-                                        q2 = ti.min(dx * dx + dy * dy, 1.0)
-                                        nz = ti.sqrt(1.0 - q2)
-                                        d = depth - r * nz
                                         if ti.static(mode == MODE_OPAQUE):
-                                            # early depth test: light only fragments in front
-                                            if (ti.cast(ti.bit_cast(d, ti.u32), ti.u64) << ti.u64(32)) < buf[px, py]:
-                                                c = rgb
-                                                if ti.static(lighting):
-                                                    c = light(fu, rgb, vec3(dx, dy, nz))
-                                                ti.atomic_min(buf[px, py], pack(d, c))
+                                            now = buf[px, py]
+                                            if front < now:
+                                                dy = (py + 0.5 - sy) * inv
+                                                q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                                nz = ti.sqrt(1.0 - q2)
+                                                d = depth - r * nz
+                                                # early depth test: light only fragments in front
+                                                if (ti.cast(ti.bit_cast(d, ti.u32), ti.u64) << ti.u64(32)) < now:
+                                                    c = rgb
+                                                    if ti.static(lighting):
+                                                        c = light(fu, rgb, vec3(dx, dy, nz))
+                                                    ti.atomic_min(buf[px, py], pack(d, c))
                                         else:
+                                            dy = (py + 0.5 - sy) * inv
+                                            q2 = ti.min(dx * dx + dy * dy, 1.0)
+                                            nz = ti.sqrt(1.0 - q2)
+                                            d = depth - r * nz
                                             w = 1.0 - q2
                                             f = 1.0 - soft + soft * w * w
                                             _sprite(buf, acc, addp, fu, mode, lighting, px, py, d, rgb, alpha * f,
