@@ -483,7 +483,11 @@ def part_sweep(args) -> dict:
 
 #: the step each solver takes in ``simtime``: the stage's CFL number on its length scale (WCSPH:
 #: its smoothing length and the sound speed; DFSPH and PBF: the lattice spacing), at most sim.dt
-SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.3, "dt": 0.005}, {}),
+#: (solver, stage settings, solver Params) of the simtime part. DFSPH at the stage's CFL number (0.4,
+#: SPlisHSPlasH's 0.4 diameters) with its density tolerance halved to 0.025%: measured here, that is
+#: the cheapest pair that keeps the dam break's mean compression at or below 0.1% (cfl 0.3 with
+#: 0.05% costs as much and gives 0.115%; 0.4 with 0.05% is 20% faster at 0.145%)
+SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.4, "dt": 0.005}, {"tolerance": 0.025}),
                    ("pbf", {"cfl": 0.3, "dt": 0.005}, {}))
 
 
@@ -531,7 +535,9 @@ def simulate(radius: float, solver: str, seconds: float, sim: dict | None = None
             "mean_compression": float(np.mean([c[0] for c in comps])) if comps else 0.0,
             "max_compression": float(np.max([c[1] for c in comps])) if comps else 0.0,
             "iterations": float(np.mean(its)), "divergence_iterations": float(np.mean(div_its)),
-            "unconverged": int(getattr(fl, "unconverged", 0)), "steps": steps}
+            "unconverged": int(getattr(fl, "unconverged", 0)), "steps": steps,
+            "settings": ", ".join([f"sim.{k} {v}" for k, v in (sim or {}).items()]
+                                  + [f"{k} {v}" for k, v in params.items()]) or "defaults"}
 
 
 def reference_dfsph(radius: float, seconds: float, compression: bool = False) -> dict | None:
@@ -590,7 +596,8 @@ def _print_simtime(rows: list[dict]) -> None:
                "compression mean (max)": f"{100 * r['mean_compression']:.3f}% ({100 * r['max_compression']:.1f}%)",
                "iterations": f"{r['iterations']:.1f}" + (f" + {r['divergence_iterations']:.1f} div"
                                                           if r["divergence_iterations"] else ""),
-               "rounds": " ".join(f"{x:.2f}" for x in r["rounds_wall_per_sim_second"])}
+               "rounds": " ".join(f"{x:.2f}" for x in r["rounds_wall_per_sim_second"]),
+               "settings": r.get("settings", "")}
         if "ratio" in r:
             comp = r.get("reference_mean_compression")
             row["SPlisHSPlasH DFSPH wall s / sim s"] = (f"{r['reference_wall_per_sim_second']:.2f} "
