@@ -49,6 +49,7 @@ from .. import backend, rng
 from ..backend import REDUCE_BLOCK
 from ..errors import ParamError
 from ..params import Param
+from ..uniforms import Derived, UniformLayout, Uniforms
 from ..swarm import (ACC, AGE, COLOR, DENSITY, ID, LIFETIME, MASS, ND1, ND3, NDI, POS, PRESSURE, SIZE, VEL)
 from .base import Behavior
 from ..launch import cached
@@ -61,10 +62,7 @@ DI = ti.types.ndarray(dtype=ti.i32, ndim=1)
 DISC = ti.types.ndarray(dtype=ti.f32, ndim=2)
 CNT = ti.types.ndarray(dtype=ti.i32, ndim=1)
 
-# uniform block
-U_POS, U_DIR, U_E1, U_E2 = 0, 3, 6, 9
-U_RADIUS, U_SPEED, U_SPEEDJ, U_COSSPREAD, U_LIFE, U_LIFEJ = 12, 13, 14, 15, 16, 17
-U_COLOR, U_COLORJ, U_SIZE, U_MASS, U_RHO, U_PATTERN, U_SPACING = 18, 21, 22, 23, 24, 25, 26
+#: floats in the emitter's uniform block (its layout, :data:`U`, follows the class)
 U_LEN = 32
 
 PATTERNS = ("random", "lattice")
@@ -82,11 +80,11 @@ def _write_new(f3: ti.template(), f1: ti.template(), i1: ti.template(), i: ti.i3
     for r in range(i1.shape[0]):
         i1[r, i] = di[r]
     aid = first_id + q
-    c = vec3(u[U_POS], u[U_POS + 1], u[U_POS + 2])
-    dirn = vec3(u[U_DIR], u[U_DIR + 1], u[U_DIR + 2])
-    e1 = vec3(u[U_E1], u[U_E1 + 1], u[U_E1 + 2])
-    e2 = vec3(u[U_E2], u[U_E2 + 1], u[U_E2 + 2])
-    lattice = u[U_PATTERN] > 0.5
+    c = vec3(u[U.position], u[U.position + 1], u[U.position + 2])
+    dirn = vec3(u[U.unit_direction], u[U.unit_direction + 1], u[U.unit_direction + 2])
+    e1 = vec3(u[U.e1], u[U.e1 + 1], u[U.e1 + 2])
+    e2 = vec3(u[U.e2], u[U.e2 + 1], u[U.e2 + 2])
+    lattice = u[U.pattern] > 0.5
     # place on the disc
     off = vec3(0.0)
     t_birth = 0.0
@@ -96,30 +94,30 @@ def _write_new(f3: ti.template(), f1: ti.template(), i1: ti.template(), i: ti.i3
         off = disc[p, 0] * e1 + disc[p, 1] * e2
         t_birth = t_first + layer * t_per
     else:
-        r = u[U_RADIUS] * ti.sqrt(rng.uniform(aid, 0, seed, 0))
+        r = u[U.nozzle_radius] * ti.sqrt(rng.uniform(aid, 0, seed, 0))
         th = 6.283185307179586 * rng.uniform(aid, 0, seed, 1)
         off = r * (ti.cos(th) * e1 + ti.sin(th) * e2)
         t_birth = t_first + q * t_per
     # direction inside the cone of half-angle spread (uniform on the spherical cap)
-    cz = 1.0 - rng.uniform(aid, 0, seed, 2) * (1.0 - u[U_COSSPREAD])
+    cz = 1.0 - rng.uniform(aid, 0, seed, 2) * (1.0 - u[U.cos_spread])
     sz = ti.sqrt(ti.max(0.0, 1.0 - cz * cz))
     ph = 6.283185307179586 * rng.uniform(aid, 0, seed, 3)
     d = cz * dirn + sz * (ti.cos(ph) * e1 + ti.sin(ph) * e2)
-    speed = u[U_SPEED] * (1.0 + u[U_SPEEDJ] * (2.0 * rng.uniform(aid, 0, seed, 4) - 1.0))
+    speed = u[U.speed] * (1.0 + u[U.speed_jitter] * (2.0 * rng.uniform(aid, 0, seed, 4) - 1.0))
     v = speed * d
     f3[POS, i] = c + off - v * t_birth
     f3[VEL, i] = v
     f3[ACC, i] = vec3(0.0)
-    bright = 1.0 + u[U_COLORJ] * (2.0 * rng.uniform(aid, 0, seed, 5) - 1.0)
-    f3[COLOR, i] = ti.max(vec3(u[U_COLOR], u[U_COLOR + 1], u[U_COLOR + 2]) * bright, 0.0)
-    f1[MASS, i] = u[U_MASS]
-    f1[DENSITY, i] = u[U_RHO]
+    bright = 1.0 + u[U.color_jitter] * (2.0 * rng.uniform(aid, 0, seed, 5) - 1.0)
+    f3[COLOR, i] = ti.max(vec3(u[U.new_color], u[U.new_color + 1], u[U.new_color + 2]) * bright, 0.0)
+    f1[MASS, i] = u[U.new_mass]
+    f1[DENSITY, i] = u[U.rest_density]
     f1[PRESSURE, i] = 0.0
-    f1[SIZE, i] = u[U_SIZE]
+    f1[SIZE, i] = u[U.new_size]
     f1[AGE, i] = 0.0
-    life = u[U_LIFE]
+    life = u[U.life]
     if life < 3.0e38:
-        life *= 1.0 + u[U_LIFEJ] * (2.0 * rng.uniform(aid, 0, seed, 6) - 1.0)
+        life *= 1.0 + u[U.lifetime_jitter] * (2.0 * rng.uniform(aid, 0, seed, 6) - 1.0)
     f1[LIFETIME, i] = life
     i1[ID, i] = aid
 
@@ -219,9 +217,8 @@ class Emitter(Behavior):
 
     def __init__(self, name=None, enabled=True, **params):
         super().__init__(name, enabled, **params)
-        self.uniforms = np.zeros(U_LEN, np.float32)
-        self._u = ti.ndarray(ti.f32, U_LEN)
-        self._uploaded = None
+        self.uniforms = Uniforms(U_LEN)
+        self._u = self.uniforms.device
         self._carry = 0.0          # fraction of an agent (random) or of a layer distance (lattice)
         self._defaults_key = None
         self._disc = None
@@ -277,29 +274,13 @@ class Emitter(Behavior):
     def _write_uniforms(self) -> None:
         s = self.swarm
         d, e1, e2 = _basis(self.direction)
-        u = self.uniforms
-        u[U_POS:U_POS + 3] = self.position
-        u[U_DIR:U_DIR + 3] = d
-        u[U_E1:U_E1 + 3] = e1
-        u[U_E2:U_E2 + 3] = e2
-        u[U_RADIUS] = self.nozzle_radius
-        u[U_SPEED] = self.speed
-        u[U_SPEEDJ] = self.speed_jitter
-        u[U_COSSPREAD] = math.cos(math.radians(self.spread))
-        u[U_LIFE] = self.lifetime if self.lifetime > 0 else np.inf
-        u[U_LIFEJ] = self.lifetime_jitter
-        u[U_COLOR:U_COLOR + 3] = s.default_color if min(self.color) < 0 else self.color
-        u[U_COLORJ] = self.color_jitter
         size = self.size or (s.default_size if s.default_size else (0.5 * self.spacing if self.spacing else 0.01))
-        u[U_SIZE] = size
         mass = self.mass or (s.rest_density * self.spacing ** 3 if self.spacing > 0 else 1.0)
-        u[U_MASS] = mass
-        u[U_RHO] = s.rest_density
-        u[U_PATTERN] = PATTERNS.index(self.pattern)
-        u[U_SPACING] = self.spacing
-        if self._uploaded is None or not np.array_equal(self._uploaded, u):
-            self._u.from_numpy(u)
-            self._uploaded = u.copy()
+        U.pack(self.uniforms, self, unit_direction=d, e1=e1, e2=e2, cos_spread=math.cos(math.radians(self.spread)),
+               life=self.lifetime if self.lifetime > 0 else np.inf,
+               new_color=s.default_color if min(self.color) < 0 else self.color, new_size=size, new_mass=mass,
+               rest_density=s.rest_density)
+        self._u = self.uniforms.sync()
 
     def _how_many(self, dt: float):
         """(agents to emit, birth time of the first after the step start, time between births, per layer)."""
@@ -411,6 +392,26 @@ def _kill(f3: ND3, f1: ND1, n: ti.i32, shape: ti.i32, ax: ti.f32, ay: ti.f32, az
             f1[LIFETIME, i] = -1.0
             killed += 1
     return killed
+
+
+#: the emitter's uniform block (see :class:`isoflow.uniforms.UniformLayout`): its Params and what
+#: the step derives from them; kernels read ``u[U.speed]``
+U = UniformLayout(Emitter, [
+    "position",
+    Derived("unit_direction", 3, "the jet's direction, normalised"),
+    Derived("e1", 3, "a unit vector across the jet"),
+    Derived("e2", 3, "the other one (direction, e1, e2 right-handed)"),
+    "nozzle_radius", "speed", "speed_jitter",
+    Derived("cos_spread", 1, "cos of the cone's half-angle"),
+    Derived("life", 1, "lifetime in seconds (inf: forever)"),
+    "lifetime_jitter",
+    Derived("new_color", 3, "the new agents' colour (the swarm's when color is negative)"),
+    "color_jitter",
+    Derived("new_size", 1, "the new agents' render size"),
+    Derived("new_mass", 1, "the new agents' mass"),
+    Derived("rest_density", 1, "the swarm's rest density (the new agents' density)"),
+    "pattern", "spacing",
+], size=U_LEN)
 
 
 class KillVolume(Behavior):
