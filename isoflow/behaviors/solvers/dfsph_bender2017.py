@@ -142,8 +142,12 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
     divergence solve's warm start into ``kk`` from the row ``kvrow`` (the rate of compression is
     summed over the same neighbours: one pass less than a start of its own). Returns the largest
     neighbour count beyond the lists' width, or 0 (the lists then grow and the pass reruns).
-    One agent an iteration, no reduction: in blocks of agents (one atomic a block) Taichi's CPU
-    range-for gave this pass 1.5 ms more (measured)."""
+    ``by_cell`` (the CPU, cells at least h): the first agent of each cell does the cell's agents
+    in chunks of LANES that share its nine row ranges and test each candidate together
+    (:func:`~isoflow.behaviors.solvers.incompressible.gather_chunk`: the same lists, the sums
+    equal up to rounding; measured 0.8x the time of one agent a thread at 6.9k and 59k agents).
+    Elsewhere one agent a thread, no reduction: in blocks of agents (one atomic a block) Taichi's
+    CPU range-for gave this pass 1.5 ms more (measured)."""
     stats[0] = 0.0
     ti.loop_config(serialize=serial)
     for i in range(n):
