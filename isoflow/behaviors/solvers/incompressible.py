@@ -170,6 +170,27 @@ def boundary_terms(i: ti.i32, xi: vec3, u: ti.template(), g: ti.template(), k: t
 
 
 @ti.func
+def pair_terms(mj: ti.f32, r: ti.f32, r2: ti.f32, w: ti.f32, dwr: ti.f32, d: vec3, vij: vec3, k: ti.template(),
+               viscous: ti.template(), divergence: ti.template()):
+    """What neighbour j (mass ``mj`` at offset ``d``, |d| = ``r``, with W and dW/dr / r, relative
+    velocity ``vij = v_j - v_i``) adds to agent i's sums in :func:`gather` and
+    :func:`gather_chunk` (one place for both layouts): m_j grad W_ij, m_j |grad W|^2, with
+    ``viscous`` eq. 11's m_j lap W_visc v_ij and XSPH's m_j W v_ij, with ``divergence`` the rate
+    of compression m_j grad W_ij . (v_i - v_j)."""
+    gv = (mj * dwr) * d                        # m_j grad W_ij
+    q = mj * dwr * dwr * r2                    # m_j |grad W|^2 (times m_i by the caller)
+    a1 = vec3(0.0)
+    a2 = vec3(0.0)
+    d1 = 0.0
+    if ti.static(viscous):
+        a1 = (mj * k.visc_lap * (k.h - r)) * vij
+        a2 = (mj * w) * vij
+    if ti.static(divergence):
+        d1 = -gv.dot(vij)
+    return gv, q, a1, a2, d1
+
+
+@ti.func
 def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.template(), g: ti.template(),
            k: ti.template(), cw: ti.template(), nbr: ti.template(), gw: ti.template(), record_gw: ti.template(),
            viscous: ti.template(), divergence: ti.template()):
@@ -205,16 +226,15 @@ def gather(i: ti.i32, xi: vec3, f3: ti.template(), f1: ti.template(), cs: ti.tem
                 w, dwr = cubic_w_dw(r, cw)
                 rho += mj * w
                 if j != i:
-                    gv = (mj * dwr) * d                        # m_j grad W_ij
-                    S += gv
-                    Q += mj * dwr * dwr * r2                   # m_j |grad W|^2, times m_i below
+                    vij = vec3(0.0)
                     if ti.static(viscous or divergence):
                         vij = f3[VEL, j] - vi
-                        if ti.static(viscous):
-                            av += (mj * k.visc_lap * (k.h - r)) * vij
-                            ax += (mj * w) * vij
-                        if ti.static(divergence):
-                            dv -= gv.dot(vij)
+                    gv, q, a1, a2, d1 = pair_terms(mj, r, r2, w, dwr, d, vij, k, viscous, divergence)
+                    S += gv
+                    Q += q
+                    av += a1
+                    ax += a2
+                    dv += d1
                     if cnt < cap:
                         nbr[i, cnt] = j
                         if ti.static(record_gw):
@@ -264,24 +284,21 @@ def gather_chunk(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(),
                         rho[l] += mj * w
                         if base + l != j:
                             d = vec3(dx[l], dy[l], dz[l])
-                            gv = (mj * dwr) * d
+                            vij = vec3(0.0)
+                            if ti.static(viscous or divergence):
+                                vij = vj - vec3(VX[l], VY[l], VZ[l])
+                            gv, q, a1, a2, d1 = pair_terms(mj, r, r2[l], w, dwr, d, vij, k, viscous, divergence)
                             Sx[l] += gv[0]
                             Sy[l] += gv[1]
                             Sz[l] += gv[2]
-                            Q[l] += mj * dwr * dwr * r2[l]
-                            if ti.static(viscous or divergence):
-                                vij = vj - vec3(VX[l], VY[l], VZ[l])
-                                if ti.static(viscous):
-                                    c1 = mj * k.visc_lap * (k.h - r)
-                                    avx[l] += c1 * vij[0]
-                                    avy[l] += c1 * vij[1]
-                                    avz[l] += c1 * vij[2]
-                                    c2 = mj * w
-                                    axx[l] += c2 * vij[0]
-                                    axy[l] += c2 * vij[1]
-                                    axz[l] += c2 * vij[2]
-                                if ti.static(divergence):
-                                    dv[l] -= gv.dot(vij)
+                            Q[l] += q
+                            avx[l] += a1[0]
+                            avy[l] += a1[1]
+                            avz[l] += a1[2]
+                            axx[l] += a2[0]
+                            axy[l] += a2[1]
+                            axz[l] += a2[2]
+                            dv[l] += d1
                             c = cnt[l]
                             if c < cap:
                                 nbr[base + l, c] = j
