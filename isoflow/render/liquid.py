@@ -449,6 +449,29 @@ def liquid_normals(za: F2, nrm: F3D, fu: FU, box: I1):
             nrm[x, y, c] = n[c]
 
 
+@ti.func
+def _liquid_3x3(lcol: ti.template(), box: ti.template(), x: ti.i32, y: ti.i32):
+    """The 3x3 liquid pixels around (x, y), unpacked: colours (0-255, one row each), depths, 1
+    where a pixel holds liquid (inside the box), and whether any does."""
+    col = ti.Matrix.zero(ti.f32, 9, 3)
+    zs = ti.Vector.zero(ti.f32, 9)
+    ok = ti.Vector.zero(ti.f32, 9)
+    anyv = 0
+    for a, b in ti.static(ti.ndrange(3, 3)):
+        xx, yy = x + a - 1, y + b - 1
+        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+            v = lcol[xx, yy]
+            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+                col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
+                col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
+                col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
+                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                ok[a * 3 + b] = 1.0
+                anyv = 1
+    return col, zs, ok, anyv
+
+
 @cached
 @ti.kernel
 def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
@@ -469,20 +492,7 @@ def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
         for x in range(box[0], box[2] + 1):
             for y in range(box[1], box[3] + 1):
                 if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
-                    col = ti.Matrix.zero(ti.f32, 9, 3)
-                    zs = ti.Vector.zero(ti.f32, 9)
-                    ok = ti.Vector.zero(ti.f32, 9)
-                    for a, b in ti.static(ti.ndrange(3, 3)):
-                        xx, yy = x + a - 1, y + b - 1
-                        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-                            v = lcol[xx, yy]
-                            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                                rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-                                col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
-                                col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
-                                col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
-                                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                                ok[a * 3 + b] = 1.0
+                    col, zs, ok, _anyv = _liquid_3x3(lcol, box, x, y)
                     for i, j in ti.static(ti.ndrange(2, 2)):
                         X, Y = 2 * x + i, 2 * y + j
                         if X < FW and Y < FH:
@@ -503,22 +513,7 @@ def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
         # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
         for x in range(box[0], box[2] + 1):
             for y in range(box[1], box[3] + 1):
-                col = ti.Matrix.zero(ti.f32, 9, 3)
-                zs = ti.Vector.zero(ti.f32, 9)
-                ok = ti.Vector.zero(ti.f32, 9)
-                anyv = 0
-                for a, b in ti.static(ti.ndrange(3, 3)):
-                    xx, yy = x + a - 1, y + b - 1
-                    if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-                        v = lcol[xx, yy]
-                        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                            rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-                            col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
-                            col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
-                            col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
-                            zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                            ok[a * 3 + b] = 1.0
-                            anyv = 1
+                col, zs, ok, anyv = _liquid_3x3(lcol, box, x, y)
                 if anyv:
                     for i, j in ti.ndrange(sc, sc):
                         X, Y = x * sc + i, y * sc + j
