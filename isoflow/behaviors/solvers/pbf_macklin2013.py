@@ -39,7 +39,7 @@ import taichi as ti
 
 from ...backend import REDUCE_BLOCK
 from ...kernels import coeffs_from, cubic, cubic_dw_np, cubic_from, cubic_grad, cubic_np
-from ...integrate import flush_stats, reset_stats, stat_terms
+from ...integrate import AMAX2, NONFINITE, VMAX2, flush_stats, reset_stats, stat_terms
 from ...launch import cached
 from ...params import Param
 from ...uniforms import Derived, UniformLayout
@@ -219,7 +219,7 @@ def _finish(f3: ND3, f1: ND1, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz:
             tv, ta, tb = stat_terms(x, v, a)
             vm, am, bad = ti.max(vm, tv), ti.max(am, ta), bad + tb
         flush_stats(stats, vm, am, bad)
-    return stats[0], stats[1], stats[2]
+    return stats[VMAX2], stats[AMAX2], stats[NONFINITE]
 
 
 class PBF(ImplicitSolver):
