@@ -18,14 +18,15 @@ G = 9.81
 IMPLICIT = ["dfsph", "pbf"]
 
 
-def column(name, method="wall_weights", s=0.04, H=0.4, box=None, **params):
-    """A water column of height H at rest in a closed box, with solver ``name``."""
+def column(name, method="wall_weights", s=0.04, H=0.4, box=None, block=None, **params):
+    """A water column of height H (or a ``block``'s size) at rest in a closed box, with solver ``name``."""
     st = Stage()
     box = box or Box(size=(0.4, 0.8, 0.24), center=(0.2, 0.4, 0.12))
-    f = st.swarm("fluid", 800)
+    block = block or (0.4, H, 0.24)
+    f = st.swarm("fluid", int(np.prod(np.round(np.asarray(block) / s))) + 100)
     fl = solver(name, smoothing=2 * s, **{"viscosity": 10.0, **params})
     f.behave(fl, b.Gravity(), METHODS[method](box))
-    f.add_block(origin=(0, 0, 0), size=(0.4, H, 0.24), spacing=s, mass=block_mass(1000.0, s, 2 * s))
+    f.add_block(origin=(0, 0, 0), size=block, spacing=s, mass=block_mass(1000.0, s, 2 * s))
     return st, f, fl, box
 
 
@@ -83,7 +84,7 @@ def resting(name, method):
         low = f.positions[:, 1]
         gap = float(low[low < 0.04].mean() / 0.02)        # the first layer's height, in half spacings
         _RESTING[key] = {"rows": rows, "ke": float(np.mean(kes)), "fluid": fl, "floor_gap": gap,
-                         "leaked": leaked(Boundaries([box]), f, 0.04), "ratio": float(np.mean(ratios))}
+                         "leaked": leaked(Boundaries([box]), f, 0.04)}
     return _RESTING[key]
 
 
@@ -108,17 +109,47 @@ def test_dfsph_rests_the_first_layer_half_a_spacing_above_the_floor(method):
     assert 0.8 < resting("dfsph", method)["floor_gap"] < 1.2
 
 
-#: how close DFSPH's mid-depth pressure (both solves' pressures, averaged) comes to rho0 g (H - y).
-#: Measured on this 10 x 10 x 6 column: 1.13 on wall weights, 1.15 on virtual particles, 1.04 on
-#: mirrors (1.21-1.23 for each while the walls pushed back with k_i alone); the split between the
-#: density and the divergence solve's share moves from frame to frame. Not the issue's 5%.
-HYDROSTATIC = 0.2
+_HYDROSTATIC: dict = {}
+
+
+def hydrostatic(method):
+    """DFSPH's mid-depth pressure in a wide column (16 x 10 x 16 agents, H = 0.4) after 1.5 s at
+    rest, averaged over 10 frames, against rho0 g (H - y): over the whole cross-section, and over
+    the agents at least h from the side walls."""
+    if method not in _HYDROSTATIC:
+        s, W = 0.04, 0.64
+        box = Box(size=(W, 0.8, W), center=(W / 2, 0.4, W / 2))
+        st, f, fl, _ = column("dfsph", method, s=s, box=box, block=(W, 0.4, W))
+        st.run(1.5)
+        whole, inner = [], []
+        for _ in range(10):
+            st.step(1 / 30)
+            p, pr = f.positions, f.get("pressure")
+            top = np.percentile(p[:, 1], 99) + s / 2       # the free surface
+            mid = np.abs(p[:, 1] - top / 2) < s
+            away = mid & np.all((p[:, [0, 2]] > 2 * s) & (p[:, [0, 2]] < W - 2 * s), axis=1)
+            whole.append(pr[mid].mean() / (1000.0 * G * top / 2))
+            inner.append(pr[away].mean() / (1000.0 * G * top / 2))
+        _HYDROSTATIC[method] = (float(np.mean(whole)), float(np.mean(inner)))
+    return _HYDROSTATIC[method]
+
+
+#: measured on the wide column (agents shifted by +-1e-6 m to probe it): away from the side walls
+#: 1.00-1.02 on wall weights, 1.01-1.02 on virtual particles, 1.02-1.04 on mirrors; over the whole
+#: cross-section 1.04-1.06 (mirrors 1.02-1.05). Wall weights and virtual particles push with the
+#: agent's own pressure (mirrored, as Akinci-style walls do), so a wall carries no pressure
+#: gradient along it: the agents within h of a side wall miss part of the gradient that holds them
+#: and read ~15% high (on a 10 x 10 x 6 column, where most agents are near a side wall, the
+#: cross-section reads 1.13). The issue's 5%, at mid-depth away from the walls:
+HYDROSTATIC = 0.05
+HYDROSTATIC_NEAR_WALLS = 0.1
 
 
 @pytest.mark.parametrize("method", list(METHODS))
 def test_dfsph_pressure_is_hydrostatic(method):
-    # mid-depth pressure, averaged over the cross-section and 10 frames, against rho0 g (H - y)
-    assert resting("dfsph", method)["ratio"] == pytest.approx(1.0, abs=HYDROSTATIC)
+    whole, inner = hydrostatic(method)
+    assert inner == pytest.approx(1.0, abs=HYDROSTATIC)
+    assert whole == pytest.approx(1.0, abs=HYDROSTATIC_NEAR_WALLS)
 
 
 def test_the_divergence_solve_lowers_the_velocity_divergence():
