@@ -52,17 +52,16 @@ def test_a_tolerance_at_or_below_zero_or_zero_iterations_is_a_parameter_error(cl
 
 _RESTING: dict = {}
 #: the resting column's kinetic energy per mass (mean over 10 frames), in units of g H: under 1e-3
-#: (rms speed 0.09 m/s) for wall weights and virtual particles. DFSPH with mirrors moves more: the
-#: same column with its agents shifted by 1e-6 m read 0.7e-3 to 1.15e-3 (chaotic), a slosh started
-#: when agents in the box's corners (each with the ghosts of two or three walls) take a solve to
-#: 34-57 iterations; the mirrors' figure is a bound on that, not a column at rest
-RESTING_KE = {"wall_weights": 1e-3, "virtual_particles": 1e-3, "mirror_particles": 2e-3}
+#: (rms speed 0.09 m/s) for wall weights and virtual particles; DFSPH with mirrors reads 9e-6 since
+#: its ghosts move with their agents' velocities reflected in the wall (negated, as they were, the
+#: first layer over the floor flipped its velocity every step and corner agents took a solve to
+#: 34-57 iterations: 0.7e-3 to 1.15e-3)
+RESTING_KE = {"wall_weights": 1e-3, "virtual_particles": 1e-3, "mirror_particles": 1e-4}
 #: mean compression (%) of a resting column's compressed agents, by boundary method. Wall weights
 #: read the distance to the nearest wall only, so agents along the box's edges miss the second
 #: wall's share, crowd in and compress the next layer (the method's known limit on a distance field)
-#: (mean, worst agent). Mirrors: DFSPH's ghosts ride with their agents, and single agents in the
-#: box's corners reach 5.5% for a frame
-RESTING_COMPRESSION = {"wall_weights": (0.8, 5.0), "virtual_particles": (0.25, 5.0), "mirror_particles": (0.5, 8.0)}
+#: (mean, worst agent). Mirrors: 0.05% mean, 0.09% at worst, measured
+RESTING_COMPRESSION = {"wall_weights": (0.8, 5.0), "virtual_particles": (0.25, 5.0), "mirror_particles": (0.25, 1.0)}
 
 
 def resting(name, method):

@@ -69,7 +69,7 @@ from ...swarm import NDI, ACC, AGE, DENSITY, IDX, ND1, ND3, POS, PRESSURE, VEL
 from ...geometry.device import SDF3
 from ..fluid import U as FLUID_U, UNI, ZTAB
 from .incompressible import (B4, F1, GW, IMPLICIT_U, NBR, STATS, U_SIZE, V3, ImplicitSolver, boundary_terms, gather,
-                             WALL_MIRROR, gather_chunk, gather_mirrors, heavy_block, serial)
+                             WALL_MIRROR, gather_chunk, gather_mirrors, ghost, heavy_block, serial)
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -190,7 +190,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
 @ti.func
 def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
           gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
-          mirrors: ti.template(), serial: ti.template(), fresh: ti.template()):
+          mirrors: ti.template(), serial: ti.template(), fresh: ti.template(), mi: ti.template(), msrc: ti.i32):
     """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
     changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
     density solve, dt for the divergence: what carries over to the next step's warm start), or
@@ -208,7 +208,8 @@ def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), n
         for t in range(cnt):
             j = nbr[i, t]
             if ti.static(mirrors):
-                j = -j - 1 if j < 0 else j      # a mirror pushes with its agent's k
+                if j < 0:       # a mirror pushes with its agent's k
+                    j = mi[msrc, -j - 1]
             a += (ki + kk[j]) * gw[i, t]
         f3[VEL, i] -= dt * a
 
@@ -216,7 +217,7 @@ def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), n
 @ti.func
 def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(), nbr: ti.template(),
               nn: ti.template(), gw: ti.template(), bnd: ti.template(), dt: ti.f32, density: ti.template(),
-              mirrors: ti.template()):
+              mirrors: ti.template(), m3: ti.template(), mi: ti.template(), msrc: ti.i32):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
     (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
     rho0 = u[FLUID_U.rest_density]
@@ -230,8 +231,8 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
             vj = vec3(0.0)
             if j >= 0:
                 vj = f3[VEL, j]
-            else:           # a mirror: its agent's velocity, negated (no-slip)
-                vj = -f3[VEL, -j - 1]
+            else:           # a mirror: its agent's velocity, reflected in the wall
+                _src, vj = ghost(j, f3, m3, mi, msrc)
             div += gw[i, t].dot(vi - vj)
         else:
             div += gw[i, t].dot(vi - f3[VEL, j])
@@ -248,7 +249,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
                warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template(),
-               fresh: ti.template()) -> ti.f32:
+               fresh: ti.template(), m3: ND3, mi: NDI, msrc: ti.i32) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
     With ``start`` (the density solve), the warm start: every agent gets ``warm`` times the
@@ -265,14 +266,14 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
         for i in range(n):
             kk[i] = warm * f1[krow, i] / dtp
             f1[krow, i] = 0.0
-    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial, fresh)
+    _kick(f3, f1, n, nbr, nn, gw, bnd, kk, krow, dtp, dt, mirrors, serial, fresh, mi, msrc)
     stats[1] = 0.0
     ti.loop_config(serialize=serial)
     for blk in range((n + block - 1) // block):
         omega = u[U.omega]
         tot = 0.0
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
-            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors)
+            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors, m3, mi, msrc)
             k_now = f1[krow, i] / dtp
             kk[i] = ti.max(k_now + omega * r * alpha[i] / (dt * dt), 0.0) - k_now
             tot += ti.max(r, 0.0)
@@ -365,6 +366,7 @@ class DFSPH(ImplicitSolver):
             raise RuntimeError(f"fluid {self.param_prefix!r}: its swarm is in no space")
         slots = self._boundaries(dt)
         self._mirrors = bool(slots[4])        # the mirror slot is in use: its ghosts are in the lists
+        self._ghosts = (slots[5], slots[11], slots[12])   # the mirrors, their agents' row, its index
         u = self.uniforms.sync()
         ws = self.ws
         ws.ensure(s.capacity)
@@ -426,7 +428,7 @@ class DFSPH(ImplicitSolver):
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
                              dt, dtp, density, density and it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser,
-                             not density and it == 0) * scale
+                             not density and it == 0, *self._ghosts) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1

@@ -37,7 +37,7 @@ and uniforms as the explicit solver of :mod:`isoflow.behaviors.fluid`):
   an agent's own mirror, which moves with it, counts twice in the gradient.
   DFSPH records the mirrors in its neighbour lists as ghost agents
   (:func:`gather_mirrors`): in its solves a mirror moves with its agent
-  (velocity negated, no-slip) and pushes with its agent's factor. No-slip
+  (velocity reflected in the wall) and pushes with its agent's factor. No-slip
   walls drag with twice the friction. Agents closer than a quarter spacing to
   a wall are put back (collision response, ``MirrorParticles.after_step``);
 * wall weights (Harada 2007, eqs. 16-17): ``rho_b = rho0 Z_cubic(phi)``,
@@ -311,14 +311,38 @@ def gather_chunk(base: ti.i32, last: ti.i32, B: ti.template(), E: ti.template(),
 
 
 @ti.func
+def reflected(v: vec3, xs: vec3, xb: vec3) -> vec3:
+    """The velocity of a mirror at ``xb`` of an agent at ``xs`` moving at ``v``: ``v`` reflected in
+    the wall between them, v - 2 (v . n) n (its agent on the wall: -v)."""
+    d = xs - xb
+    d2 = d.dot(d)
+    out = -v
+    if d2 > 1.0e-20:
+        out = v - (2.0 * v.dot(d) / d2) * d
+    return out
+
+
+@ti.func
+def ghost(j: ti.i32, f3: ti.template(), m3: ti.template(), mi: ti.template(), msrc: ti.i32):
+    """A mirror's entry ``j = -(b + 1)`` of DFSPH's lists: (its agent, its velocity now, the
+    agent's reflected in the wall, :func:`reflected`)."""
+    b = -j - 1
+    src = mi[msrc, b]
+    return src, reflected(f3[VEL, src], f3[POS, src], m3[POS, b])
+
+
+@ti.func
 def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.template(), mcs: ti.template(),
                    mi: ti.template(), msrc: ti.i32, g: ti.template(), k: ti.template(), cw: ti.template(),
                    nbr: ti.template(), gw: ti.template(), f3: ti.template()):
     """DFSPH's mirrors as ghost agents: each mirror b within h of agent i is recorded in i's list
-    as ``-(source + 1)`` with m_b grad W_ib, so that the solves see it move and push with its
-    agent (velocity -v_source, no-slip; factor k_source). Returns (rho, S, Q, c_b, count, the
-    mirrors' part of the density's rate of change); the agent's own mirror responds to its own k
-    twice (S counts it twice)."""
+    as ``-(b + 1)`` with m_b grad W_ib, so that the solves see it move and push with its agent
+    (factor k_source; velocity the source's reflected in the wall, :func:`ghost`: the density
+    constraint mirrors the flow, and a no-slip wall's drag is its friction c_b alone -- with the
+    velocity negated, the solves coupled motion along the wall to the pressure, and with the
+    drag the first layer over a floor flipped its velocity every step, measured, up to 0.6 m/s).
+    Returns (rho, S, Q, c_b, count, the mirrors' part of the density's rate of change); the
+    agent's own mirror responds to its own k twice (S counts it twice)."""
     rho = 0.0
     S = vec3(0.0)
     Q = 0.0
@@ -335,18 +359,18 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
             r2 = d.dot(d)
             if r2 < k.h2:
                 m = m1[MASS, j]
-                src = mi[msrc, j]
+                src, vb = ghost(-(j + 1), f3, m3, mi, msrc)
                 rho += m * cubic(r2, cw)
                 gv = m * cubic_grad(d, r2, cw)
                 c += m * viscosity_lap(ti.sqrt(r2), k)
-                dv += gv.dot(vi + f3[VEL, src])      # the mirror moves at -v_source
+                dv += gv.dot(vi - vb)
                 if src == i:
                     S += 2.0 * gv
                 else:
                     S += gv
                     Q += gv.dot(gv)
                 if cnt < cap:
-                    nbr[i, cnt] = -(src + 1)
+                    nbr[i, cnt] = -(j + 1)
                     gw[i, cnt] = gv
                 cnt += 1
     return rho, S, Q, c, cnt, dv
