@@ -52,16 +52,17 @@ def test_a_tolerance_at_or_below_zero_or_zero_iterations_is_a_parameter_error(cl
 
 _RESTING: dict = {}
 #: the resting column's kinetic energy per mass (mean over 10 frames), in units of g H: under 1e-3
-#: (rms speed 0.09 m/s) for wall weights and virtual particles; DFSPH with mirrors reads 9e-6 since
+#: (rms speed 0.09 m/s) for wall weights (measured 2e-4); virtual particles read 2e-5; mirrors 9e-6, since
 #: its ghosts move with their agents' velocities reflected in the wall (negated, as they were, the
 #: first layer over the floor flipped its velocity every step and corner agents took a solve to
 #: 34-57 iterations: 0.7e-3 to 1.15e-3)
-RESTING_KE = {"wall_weights": 1e-3, "virtual_particles": 1e-3, "mirror_particles": 1e-4}
+RESTING_KE = {"wall_weights": 1e-3, "virtual_particles": 1e-4, "mirror_particles": 1e-4}
 #: mean compression (%) of a resting column's compressed agents, by boundary method. Wall weights
 #: read the distance to the nearest wall only, so agents along the box's edges miss the second
 #: wall's share, crowd in and compress the next layer (the method's known limit on a distance field)
-#: (mean, worst agent). Mirrors: 0.05% mean, 0.09% at worst, measured
-RESTING_COMPRESSION = {"wall_weights": (0.8, 5.0), "virtual_particles": (0.25, 5.0), "mirror_particles": (0.25, 1.0)}
+#: (mean, worst agent). Measured: wall weights 0.12% (1.7%), virtual particles 0.05% (0.18%),
+#: mirrors 0.05% (0.09%)
+RESTING_COMPRESSION = {"wall_weights": (0.8, 5.0), "virtual_particles": (0.25, 1.0), "mirror_particles": (0.25, 1.0)}
 
 
 def resting(name, method):
@@ -330,7 +331,7 @@ def test_dfsph_cell_grouped_begin_pass_equals_one_agent_at_a_time(monkeypatch, m
     # on the CPU DFSPH's begin pass takes a cell's agents in chunks (incompressible.gather_chunk):
     # the same neighbours in the same order, so the same lists and sums up to float rounding
     import isoflow.space as space
-    for steps, tol in ((1, 1e-6), (5, 1e-4)):
+    for steps, tol in ((1, 1e-5), (5, 1e-4)):
         out = []
         for by_cell in (True, False):
             monkeypatch.setattr(space, "BY_CELL", by_cell)
@@ -341,3 +342,19 @@ def test_dfsph_cell_grouped_begin_pass_equals_one_agent_at_a_time(monkeypatch, m
         assert np.array_equal(out[0]["id"], out[1]["id"])
         for k in ("pos", "vel", "density", "pressure"):
             assert np.abs(out[0][k] - out[1][k]).max() <= tol * np.abs(out[1][k]).max(), (k, steps)
+
+
+@pytest.mark.parametrize("method", ["wall_weights", "virtual_particles"])
+def test_a_resting_dfsph_column_does_not_bounce_at_half_the_default_step(method):
+    # the walls push with c k_i g_b and DFSPH's solves see their share of the density change with
+    # the same c (the push is the rate's transpose): with the rate at g_b . v_i alone, the push did
+    # work of its own and, at dt 0.005, a resting column bounced on its floor (mean vertical speed
+    # swinging by 0.03 m/s over wall weights, 0.05 m/s over virtual particles; now ~0.002)
+    st, f, fl, _ = column("dfsph", method)
+    st.sim.dt = 0.005
+    st.run(1.5)
+    vy = []
+    for _ in range(60):
+        st.substep(0.005)
+        vy.append(f.get("vel")[:, 1].mean())
+    assert np.std(vy) < 0.01

@@ -11,15 +11,21 @@ bounded only by the CFL condition on velocity, not by a sound speed:
 
 Both use the factor of eq. 9 (2017), here written with ``k_i = kappa_i / rho_i``::
 
-    1 / alpha_i = S_i . (S_i + (c - 1) g_b) + m_i sum_j m_j |grad W_ij|^2,   S_i = sum_j m_j grad W_ij + g_b
+    1 / alpha_i = S_i . S_i + m_i sum_j m_j |grad W_ij|^2,   S_i = sum_j m_j grad W_ij + c g_b
     k_i = (rho*_i - rho0) alpha_i / dt^2            (constant density, eq. 11)
     k_i = (D rho_i / Dt) alpha_i / dt               (divergence, eq. 13)
     v_i -= dt [ sum_j m_j (k_i + k_j) grad W_ij + c k_i g_b ]      (eqs. 12, 14)
 
 with the predicted density ``rho*_i = rho_i + dt sum_j m_j (v_i - v_j) . grad W_ij
-+ dt g_b . v_i`` (eq. 10). The walls push back with ``c`` = 1.5 times the agent's own k
++ dt c g_b . v_i`` (eq. 10). The walls push back with ``c`` = 1.5 times the agent's own k
 (:data:`~isoflow.behaviors.solvers.incompressible.WALL_MIRROR`: between none of the walls' own
-pressure and full mirroring). Both solves are Jacobi iterations over all agents at
+pressure and full mirroring), and the solves see the wall's share of the density change with
+the same ``c``: the push is then the transpose of the rate (the pressures do no work beyond
+-k d rho, Σ m_i k_i r_i). With the rate at ``g_b . v_i`` alone the push did work of its own,
+(c - 1) k_i g_b . v_i, which the warm-started pressure's lag turned into energy: a resting
+column on virtual particles bounced at dt 0.005 (its mean vertical speed swinging by 0.05 m/s,
+measured; 0.001 now). The sums of the step (rho_i) are the walls' true share; only the
+prediction within the step scales it. Both solves are Jacobi iterations over all agents at
 once, each one pass for the velocity update and one for the residual (one
 launch), until the mean compression residual over the fluid is below the
 tolerance (at least ``min_iterations``), or ``max_iterations`` are spent: then
@@ -100,10 +106,11 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
         Q += mQ
         cb += mc * u[FLUID_U.mirror_friction] / u[FLUID_U.rest_density]
     rho += rb
+    # the walls push back with WALL_MIRROR k_i and their share of the density change in the
+    # solves is WALL_MIRROR g_b . v_i (see the module docstring): both use c g_b, kept in bnd
+    gb *= WALL_MIRROR
     S += gb
-    # the walls push back with WALL_MIRROR k_i (see _kick): the diagonal of the solve is then
-    # S . (S + (c - 1) g_b) + Q (kept positive)
-    den = ti.max(S.dot(S + (WALL_MIRROR - 1.0) * gb), 0.0) + Q
+    den = S.dot(S) + Q
     # an agent with (almost) no neighbours and no wall has no factor: den is ~(rho/h)^2 times
     # the neighbour count in a full neighbourhood
     alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
@@ -137,7 +144,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                 divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32,
                 by_cell: ti.template()) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
-    m_j grad W_ij, the walls' g_b and friction; ``acc`` restarts with the viscous acceleration
+    m_j grad W_ij, the walls' c g_b and friction; ``acc`` restarts with the viscous acceleration
     (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). With ``divergence``, the
     divergence solve's warm start into ``kk`` from the row ``kvrow`` (the rate of compression is
     summed over the same neighbours: one pass less than a start of its own). Returns the largest
@@ -191,7 +198,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
 def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), nn: ti.template(),
           gw: ti.template(), bnd: ti.template(), kk: ti.template(), krow: ti.i32, dtp: ti.f32, dt: ti.f32,
           mirrors: ti.template(), serial: ti.template(), fresh: ti.template(), mi: ti.template(), msrc: ti.i32):
-    """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + k_i g_b] (eqs. 12 and 14) for the pending
+    """v_i -= dt [sum_j m_j (k_i + k_j) grad W_ij + c k_i g_b] (eqs. 12 and 14) for the pending
     changes k of the agents' pressures; the row ``krow`` sums them times ``dtp`` (1 for the
     density solve, dt for the divergence: what carries over to the next step's warm start), or
     with ``fresh`` (a solve's first kick) start it."""
@@ -204,7 +211,7 @@ def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), n
             f1[krow, i] += ki * dtp
         cnt = ti.min(nn[i], nbr.shape[1])
         b = bnd[i]
-        a = (WALL_MIRROR * ki) * vec3(b[0], b[1], b[2])
+        a = ki * vec3(b[0], b[1], b[2])     # c k_i g_b (bnd holds c g_b)
         for t in range(cnt):
             j = nbr[i, t]
             if ti.static(mirrors):

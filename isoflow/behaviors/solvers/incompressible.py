@@ -84,8 +84,9 @@ ZC, ZCG = 3, 4
 #: each solver's own layout from ``IMPLICIT_U.end``
 U_SIZE = 64
 
-#: the share of the agent's own pressure the walls push back with (DFSPH: v_i -= dt c k_i g_b; PBF:
-#: dx_i += c lambda_i g_b / rho0). With
+#: the share of the agent's own pressure the walls push back with (DFSPH: v_i -= dt c k_i g_b, with
+#: the wall's share of the density change c g_b . v_i in its solves, so that the push does no work
+#: of its own; PBF: dx_i += c lambda_i g_b / rho0). With
 #: c = 1 (the walls' pressure zero, as in Akinci-style boundaries) a uniform pressure presses an
 #: agent into the wall, since the fluid side pushes with (k_i + k_j); full mirroring (c = 2,
 #: k_b = k_i) balances a uniform pressure at a lattice-consistent wall (S_fluid = -g_b). Measured
@@ -94,7 +95,9 @@ U_SIZE = 64
 #: virtual particles), and the dam break's mean compression is 0.142%, max 3.5%, mostly in the
 #: two layers at the walls; c = 2 rests it at 1.15 s/2 and the resting tank jitters (median speed
 #: 0.07 m/s against 0.04); c = 1.5 rests it at 0.97 s/2 (0.95 s/2 over virtual particles), where
-#: the walls' tables and calibration put it, with the dam break at 0.110%, max 2.0%.
+#: the walls' tables and calibration put it, with the dam break at 0.110%, max 2.0%. (Measured
+#: before DFSPH's rate took the c too; with it the first layer rests at 1.09 s/2 over wall weights,
+#: 0.98 s/2 over virtual particles.)
 WALL_MIRROR = 1.5
 
 NBR = ti.types.ndarray(dtype=ti.i32, ndim=2)
