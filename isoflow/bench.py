@@ -484,10 +484,11 @@ def part_sweep(args) -> dict:
 #: the step each solver takes in ``simtime``: the stage's CFL number on its length scale (WCSPH:
 #: its smoothing length and the sound speed; DFSPH and PBF: the lattice spacing), at most sim.dt
 #: (solver, stage settings, solver Params) of the simtime part. DFSPH at the stage's CFL number (0.4,
-#: SPlisHSPlasH's 0.4 diameters) with its density tolerance halved to 0.025%: measured here, that is
-#: the cheapest pair that keeps the dam break's mean compression at or below 0.1% (cfl 0.3 with
-#: 0.05% costs as much and gives 0.115%; 0.4 with 0.05% is 20% faster at 0.145%)
-SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.4, "dt": 0.005}, {"tolerance": 0.025}),
+#: SPlisHSPlasH's 0.4 diameters) with its density tolerance at 0.018%: measured here, the cheapest
+#: pair that keeps the dam break's mean compression at or below 0.1% (0.099%; 0.025% gives 0.115%
+#: since the walls' push does no work of its own, 0.096% before; cfl 0.3 with 0.05% cost as much
+#: and gave 0.115%; 0.4 with 0.05% was 20% faster at 0.145%)
+SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.4, "dt": 0.005}, {"tolerance": 0.018}),
                    ("pbf", {"cfl": 0.3, "dt": 0.005}, {}))
 
 
