@@ -359,23 +359,6 @@ def validate(sw: Sweep, runs: list[Run], log: Callable[[str], None] | None = Non
 
 
 # -- one run (in a worker, or in this process) --------------------------------------------------
-class _KeepFrame:
-    """A :class:`~isoflow.render.FrameSource` that keeps a copy of frame ``k``."""
-
-    def __init__(self, src, k: int):
-        self.src, self.k, self.i, self.kept = src, k, 0, None
-
-    def frame(self, dl, camera):
-        img = self.src.frame(dl, camera)
-        if self.i == self.k:
-            self.kept = img.copy()
-        self.i += 1
-        return img
-
-    def __getattr__(self, name):
-        return getattr(self.src, name)
-
-
 def _write_png(path: Path, img) -> None:
     import imageio.v3 as iio
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -391,7 +374,7 @@ def execute(task: dict, out_dir) -> dict:
     ``output``, ``frame_file``, ``fps``, ``width``, ``height``, ``error``, ``note``. Errors are
     caught and reported (a failed run); Ctrl-C stops the run and removes its files."""
     from . import backend
-    from .render import FrameSource, render_frames
+    from .render import FrameSource, frame_image, render_frames
     out_dir = Path(out_dir)
     rid = task["id"]
     ext = ".png" if task["still"] is not None else ".mp4"
@@ -416,33 +399,38 @@ def execute(task: dict, out_dir) -> dict:
         src = FrameSource(sk.render, sketch_dir=run.sketch_path.parent, fallback=True)
         try:
             row["note"] = src.note
+            blur = int(sk.render.motion_blur)
+
+            def draw(i):
+                if i:
+                    run.advance()
+                return run.draw(i)
+
             if task["still"] is not None:
                 k = int(task["still"])
-                for i in range(k + 1):
-                    if i:
-                        run.advance()
-                    dl = run.draw(i)
-                img = src.frame(dl, sk.camera)
+                for i in range(k):
+                    draw(i)
+                _dl, img = frame_image(k, draw, src, sk.camera, blur, run.subframe)   # motion blur as in a video
                 _write_png(out, img)
                 _write_png(frame_file, img)
                 row["frames"] = 1
             else:
                 n = run.frame_count()
-                k = task["contact_frame"] if task["contact_frame"] is not None else n - 1
-                keep = _KeepFrame(src, min(int(k), n - 1))
+                k = min(int(task["contact_frame"] if task["contact_frame"] is not None else n - 1), n - 1)
+                kept = {}
 
-                def draw(i):
-                    if i:
-                        run.advance()
-                    return run.draw(i)
+                def keep(i, img):
+                    if i == k:
+                        kept["image"] = img.copy()
 
                 res = render_frames(out, draw, sk.camera, sk.render, frames=n, stage=sk.stage, progress=False,
-                                    source=keep, sketch_dir=run.sketch_path.parent)
+                                    source=src, sketch_dir=run.sketch_path.parent, subframe=run.subframe,
+                                    on_frame=keep)
                 if res.interrupted:
                     raise KeyboardInterrupt
-                if res.path is None or keep.kept is None:
+                if res.path is None or "image" not in kept:
                     raise IsoflowError(f"{out}: no frame was rendered")
-                _write_png(frame_file, keep.kept)
+                _write_png(frame_file, kept["image"])
                 row["frames"] = res.frames
         finally:
             src.close()

@@ -144,3 +144,25 @@ def test_trails_fade_by_their_factor_per_frame_with_subframes(mover, tmp_path):
     assert min(later) < images[0][y, x].max()     # no longer drawn there: fading
     assert run.weights[y, x] == pytest.approx(0.25, abs=1e-5)      # two frames later: 0.5 ** 2
     assert run.sketch.render.trails == 0.5        # the setting is restored after the render
+
+
+def test_isoflow_sweep_blurs_its_videos_contact_frames_and_stills_as_render_does(mover, tmp_path):
+    """A sweep run with render.motion_blur: its video, its contact frame and a still of frame k are
+    the frames `isoflow render` writes with the same settings (sub-frames and all)."""
+    render(mover, tmp_path / "ref", 3)
+    ref = frames(tmp_path / "ref")
+    env = {**os.environ, "ISOFLOW_ARCH": "cpu"}
+    for extra, name in (([], "video"), (["--still", "1"], "still")):
+        out = tmp_path / name
+        r = subprocess.run([sys.executable, "-m", "isoflow", "sweep", str(mover), "--set", "render.motion_blur=3",
+                            "--jobs", "1", "-q", "-o", str(out), *extra], capture_output=True, text=True, env=env,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        contact = [iio.imread(f) for f in sorted((out / "frames").glob("*.png"))]
+        assert len(contact) == 1
+        want = ref[1] if name == "still" else ref[-1]      # the still's frame; a video's last frame
+        assert np.array_equal(contact[0], want)
+        assert not np.array_equal(contact[0], frames(tmp_path / "ref")[0])
+        if name == "video":
+            video = list(iio.imiter(next((out / "runs").glob("*.mp4"))))
+            assert len(video) == 3

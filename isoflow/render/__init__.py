@@ -127,7 +127,8 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
                   frames: int | None = None, sketch_dir=None, export_dir=None, stage=None,
                   progress: bool = True, source: FrameSource | None = None,
                   fallback: bool = False, surface_dir=None,
-                  subframe: Callable[[int, int, int], DrawList] | None = None) -> RenderResult:
+                  subframe: Callable[[int, int, int], DrawList] | None = None,
+                  on_frame: Callable[[int, np.ndarray], None] | None = None) -> RenderResult:
     """Render ``frames`` (default ``settings.frame_count()``) frames to ``output``.
 
     ``draw(i)`` advances the simulation to frame ``i`` and returns its :class:`DrawList`
@@ -142,7 +143,8 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     the simulation 1/n of a frame towards frame ``i`` and returns sub-frame ``j``'s draw list
     (j = 1 .. n - 1; ``draw(i)`` then steps the rest); frame ``i`` > 0 is the average of the n
     images (see :func:`average_frames`), frame 0 is drawn once. Trails then fade by
-    ``render.trails ** (1 / n)`` a sub-frame, the same per frame.
+    ``render.trails ** (1 / n)`` a sub-frame, the same per frame. ``on_frame(i, image)`` sees
+    each frame's image as written (a sweep keeps its contact frame).
     """
     n = int(frames if frames is not None else settings.frame_count())
     kind = output_kind(output)
@@ -175,15 +177,12 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     trails = settings.trails
     try:
         for i in range(n):
-            subs = []
             if blur > 1 and i > 0:
                 settings.trails = min(float(trails) ** (1.0 / blur), 0.999) if trails > 0 else trails
-                subs = [src.frame(subframe(i, j, blur), camera).copy() for j in range(1, blur)]
-            dl = draw(i)
-            img = src.frame(dl, camera)
-            if subs:
-                img = average_frames(subs + [img])
+            dl, img = frame_image(i, draw, src, camera, blur, subframe)
             writer.write(img)
+            if on_frame is not None:
+                on_frame(i, img)
             if exporter is not None:
                 exporter.export(stage if stage is not None else
                                 list({id(it.swarm): it.swarm for it in dl.items
@@ -233,6 +232,18 @@ def render_frames(output, draw: Callable[[int], DrawList], camera: Camera, setti
     if interrupted:
         res.signum = signum
     return res
+
+
+def frame_image(i: int, draw: Callable[[int], DrawList], src, camera: Camera, blur: int = 1,
+                subframe: Callable[[int, int, int], DrawList] | None = None):
+    """Frame ``i``: (its draw list, its image from the frame source ``src``). With motion blur
+    (``blur`` > 1 sub-frames, ``i`` > 0) the image is the average of the sub-frames
+    ``subframe(i, j, blur)``, j = 1 .. blur - 1, and of ``draw(i)`` (:func:`average_frames`)."""
+    subs = [src.frame(subframe(i, j, blur), camera).copy() for j in range(1, blur)] \
+        if blur > 1 and i > 0 and subframe is not None else []
+    dl = draw(i)
+    img = src.frame(dl, camera)
+    return dl, (average_frames(subs + [img]) if subs else img)
 
 
 def average_frames(images) -> np.ndarray:

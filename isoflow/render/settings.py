@@ -68,7 +68,7 @@ class RenderSettings(Parametrized):
                    doc="trail decay per frame: what was drawn fades to the background by this factor each "
                        "frame (0 = no trails)")
     motion_blur = Param(1, min=1, max=64,
-                        doc="sub-frames averaged into each rendered frame (isoflow render): the simulation steps "
+                        doc="sub-frames averaged into each rendered frame (isoflow render and sweep): the simulation steps "
                             "1/N of a frame between them, the shutter open over the whole frame (1 = off)")
     ao = Param(0.0, min=0.0, max=1.0,
                doc="ambient occlusion strength: surfaces next to others (a floor under spheres) darken (0 = off)")
