@@ -31,12 +31,7 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
     sk = runner.sketch
     out = Path(output) if output else default_output(runner)
 
-    def draw(i: int):
-        if i:
-            runner.advance()
-        return runner.draw(i)
-
-    result = render_frames(out, draw, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
+    result = render_frames(out, runner.next_frame, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
                            export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True,
                            surface_dir=surface_dir, subframe=runner.subframe)
     if result.note:

@@ -307,6 +307,13 @@ class Runner:
         else:
             st.step(1.0 / fps)
 
+    def next_frame(self, i: int):
+        """Frame ``i`` of a render, in order from 0: one frame's :meth:`advance` (none for frame
+        0, what ``setup()`` built), then its :meth:`draw` list."""
+        if i:
+            self.advance()
+        return self.draw(i)
+
     def subframe(self, k: int, j: int, n: int):
         """Motion blur (``render.motion_blur = n``): step the simulation 1/n of a frame towards frame
         ``k`` and return the draw list of its sub-frame ``j`` (1 .. n - 1; :meth:`advance` then steps

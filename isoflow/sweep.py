@@ -400,17 +400,11 @@ def execute(task: dict, out_dir) -> dict:
         try:
             row["note"] = src.note
             blur = int(sk.render.motion_blur)
-
-            def draw(i):
-                if i:
-                    run.advance()
-                return run.draw(i)
-
             if task["still"] is not None:
                 k = int(task["still"])
                 for i in range(k):
-                    draw(i)
-                _dl, img = frame_image(k, draw, src, sk.camera, blur, run.subframe)   # motion blur as in a video
+                    run.next_frame(i)
+                _dl, img = frame_image(k, run.next_frame, src, sk.camera, blur, run.subframe)   # blur as in a video
                 _write_png(out, img)
                 _write_png(frame_file, img)
                 row["frames"] = 1
@@ -423,7 +417,7 @@ def execute(task: dict, out_dir) -> dict:
                     if i == k:
                         kept["image"] = img.copy()
 
-                res = render_frames(out, draw, sk.camera, sk.render, frames=n, stage=sk.stage, progress=False,
+                res = render_frames(out, run.next_frame, sk.camera, sk.render, frames=n, stage=sk.stage, progress=False,
                                     source=src, sketch_dir=run.sketch_path.parent, subframe=run.subframe,
                                     on_frame=keep)
                 if res.interrupted:
