@@ -96,12 +96,13 @@ def test_png_frames_replace_an_earlier_render_whole(capsys, tmp_path, dots):
 @pytest.mark.parametrize("sig, code, name", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGHUP, 129, "SIGHUP")])
 def test_sigterm_and_sighup_finish_a_shorter_video(capsys, tmp_path, dots, sig, code, name):
     out = tmp_path / "v.mp4"
+    before = signal.getsignal(sig)       # SIG_DFL, or what an earlier test's library left (ray.init sets SIGTERM's)
     rc, stdout, last = run(capsys, "render", dots, "--set", "at=2", "--set", f"sig={int(sig)}", "-q", "-o", out)
     assert rc == code
     assert last == f"isoflow: interrupted by {name}: wrote 2 frames to {out} (a valid, shorter video)"
     assert iio.imread(out, index=None).shape == (2, 48, 64, 3)
     assert hidden(tmp_path) == [] and "wrote" not in stdout
-    assert signal.getsignal(sig) == signal.SIG_DFL          # the handler is put back
+    assert signal.getsignal(sig) == before                  # the handler is put back
 
 
 def test_sigterm_before_the_first_frame_leaves_nothing(capsys, tmp_path, dots):
