@@ -31,9 +31,9 @@ def render_to_file(runner, output=None, *, progress: bool = True, export_dir=Non
     sk = runner.sketch
     out = Path(output) if output else default_output(runner)
 
-    result = render_frames(out, runner.next_frame, sk.camera, sk.render, frames=frames, sketch_dir=runner.sketch_path.parent,
-                           export_dir=export_dir, stage=sk.stage, progress=progress, fallback=True,
-                           surface_dir=surface_dir, subframe=runner.subframe)
+    result = render_frames(out, runner.next_frame, sk.camera, sk.render, frames=frames,
+                           sketch_dir=runner.sketch_path.parent, export_dir=export_dir, stage=sk.stage,
+                           progress=progress, fallback=True, surface_dir=surface_dir, subframe=runner.subframe)
     if result.note:
         print(f"note: {result.note}", file=sys.stderr)
     if result.path is None and not result.interrupted:

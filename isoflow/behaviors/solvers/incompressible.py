@@ -327,8 +327,8 @@ def reflected(v: vec3, xs: vec3, xb: vec3) -> vec3:
 
 @ti.func
 def ghost(j: ti.i32, f3: ti.template(), m3: ti.template(), mi: ti.template(), msrc: ti.i32):
-    """A mirror's entry ``j = -(b + 1)`` of DFSPH's lists: (its agent, its velocity now, the
-    agent's reflected in the wall, :func:`reflected`)."""
+    """A mirror's entry ``j = -(b + 1)`` of DFSPH's lists: (its agent, the mirror's velocity now:
+    the agent's reflected in the wall, :func:`reflected`)."""
     b = -j - 1
     src = mi[msrc, b]
     return src, reflected(f3[VEL, src], f3[POS, src], m3[POS, b])
@@ -362,7 +362,8 @@ def gather_mirrors(i: ti.i32, xi: vec3, cnt: ti.i32, m3: ti.template(), m1: ti.t
             r2 = d.dot(d)
             if r2 < k.h2:
                 m = m1[MASS, j]
-                src, vb = ghost(-(j + 1), f3, m3, mi, msrc)
+                src = mi[msrc, j]
+                vb = reflected(f3[VEL, src], f3[POS, src], m3[POS, j])
                 rho += m * cubic(r2, cw)
                 gv = m * cubic_grad(d, r2, cw)
                 c += m * viscosity_lap(ti.sqrt(r2), k)
