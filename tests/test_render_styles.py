@@ -268,3 +268,48 @@ def test_sky_image_is_reflected_and_a_bad_path_is_named(tmp_path):
     s.sky_image = str(tmp_path / "missing.png")
     with pytest.raises(RenderError, match=r"render.sky_image = .*missing.png.* cannot be read"):
         draw(r, [(slab(), {})], s, top)
+
+
+@pytest.mark.parametrize("resolution", [1, 2])
+def test_clear_liquid_shows_what_is_behind_it_and_refraction_shifts_it(resolution):
+    """Flat liquid seen face on that absorbs, reflects and scatters nothing shows the frame behind
+    it unchanged (read from the copy at the liquid's resolution); a drop with refraction moves the
+    edge between two colours behind it."""
+    w, h = W * resolution, H * resolution
+    r = Renderer(w, h)
+    top = Camera(position=(0.0, 3.0, 0.01), target=(0.0, 0.0, 0.0))
+    y = -0.6
+    left = np.array([[-3, y, -3], [0, y, -3], [0, y, 3], [-3, y, 3]], np.float32)
+    right = left + np.array([3.0, 0.0, 0.0], np.float32)
+    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    clear = dict(liquid_color=(1.0, 1.0, 1.0), liquid_scatter=0.0, liquid_fresnel=0.0,
+                 liquid_resolution=resolution)
+
+    def frame(water, **kw):
+        dl = DrawList()
+        dl.mesh(left, quad, color=(0.9, 0.1, 0.1))
+        dl.mesh(right, quad, color=(0.1, 0.2, 0.9))
+        if water is not None:
+            dl.particles(water)
+        s = RenderSettings(width=w, height=h, shader="constant", ambient=1.0, specular=0.0, style="liquid",
+                           **{**clear, **kw})
+        r.render(dl, top, s)
+        return r.to_numpy().astype(int)
+
+    bare = frame(None)
+    still = frame(slab(nx=24, ny=3, nz=24), liquid_refraction=0.0)
+    assert (r.liquid.depth() > 0).sum() > 400 // resolution ** 2          # the water is there
+    if resolution == 1:
+        assert np.array_equal(still, bare)                 # and invisible
+    else:   # upsampled from the liquid's pixels: exact away from the edge between the colours
+        edge = np.abs(np.diff(bare, axis=1)).max(axis=2).max(axis=0) > 0
+        near = np.convolve(np.r_[edge, False], np.ones(7), "same") > 0
+        assert np.array_equal(still[:, ~near], bare[:, ~near])
+    st = Stage()
+    g = np.stack(np.meshgrid(*[np.arange(-8, 9)] * 3, indexing="ij"), -1).reshape(-1, 3) * 0.04
+    g = g[np.linalg.norm(g, axis=1) < 0.3] + [0.15, 0.0, 0.0]     # off the edge: its normals cross it
+    drop = st.swarm("drop", len(g), space=None)
+    drop.add_points(g, size=0.02, spacing=0.04)
+    flat, bent = frame(drop, liquid_refraction=0.0), frame(drop, liquid_refraction=1.0)
+    moved = np.abs(bent - flat).max(axis=2) > 100          # red where blue was, or blue where red
+    assert moved.sum() > 20 * resolution ** 2

@@ -23,7 +23,8 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
    differences the one with the smaller depth step, so edges do not bend it); Schlick's
    Fresnel mixes the reflected sky (a gradient ``render.sky_*``, or the equirectangular
    image ``render.sky_image``) with the refracted background (the pixel behind, shifted
-   by ``n.xy`` times ``render.liquid_refraction`` times the thickness) seen through
+   by ``n.xy`` times ``render.liquid_refraction`` times the thickness, read from a copy of
+   the frame at the liquid's resolution) seen through
    Beer-Lambert absorption ``exp(-sigma t)``, with ``sigma = -ln(liquid_color) / (liquid_depth r)``
    for the agent radius ``r`` (so a look carries over between scenes of different scale),
    plus light scattered back by thick liquid and a Blinn-Phong highlight of the render's light.
@@ -346,14 +347,39 @@ def _sky(lu: ti.template(), sky: ti.template(), d):
     return c
 
 
+#: how far (liquid pixels) refraction may look sideways: the offset's clamp, and how far beyond the
+#: liquid's box the background copy reaches
+REFRACT_REACH = 64
+
+
+@cached
+@ti.kernel
+def liquid_behind(buf: BUF, bgc: U32, box: I1, sc: ti.i32):
+    """What is behind the liquid, at the liquid's resolution: the packed colour (24 bits, or
+    EMPTY32 for the background) of the frame's pixel at each liquid pixel's centre, over the box
+    grown by REFRACT_REACH (clamped to the image). The shade pass reads its refracted samples
+    here: a small 32-bit copy keeps those scattered reads in cache, where reads of the
+    full-resolution 64-bit frame missed (measured: 7 of 16 ms of the shade at 10k agents)."""
+    FW, FH = buf.shape[0], buf.shape[1]
+    W, H = bgc.shape[0], bgc.shape[1]
+    half = sc // 2
+    for x in range(ti.max(box[0] - REFRACT_REACH, 0), ti.min(box[2] + REFRACT_REACH + 1, W)):
+        for y in range(ti.max(box[1] - REFRACT_REACH, 0), ti.min(box[3] + REFRACT_REACH + 1, H)):
+            v = buf[ti.min(x * sc + half, FW - 1), ti.min(y * sc + half, FH - 1)]
+            out = ti.u32(EMPTY32)
+            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                out = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+            bgc[x, y] = out
+
+
 @ti.func
-def _color_at(buf: ti.template(), fu: ti.template(), x, y):
-    v = buf[x, y]
+def _color_at(bgc: ti.template(), fu: ti.template(), x, y):
+    """The colour behind liquid pixel (x, y) (the copy of :func:`liquid_behind`), or the background."""
+    v = bgc[x, y]
     c = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
-    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-        rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-        c = vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
-                 ti.cast((rgb >> 16) & 255, ti.f32)) / 255.0
+    if v != ti.u32(EMPTY32):
+        c = vec3(ti.cast(v & 255, ti.f32), ti.cast((v >> 8) & 255, ti.f32),
+                 ti.cast((v >> 16) & 255, ti.f32)) / 255.0
     return c
 
 
@@ -391,10 +417,11 @@ def _normal(za: ti.template(), fu: ti.template(), box: ti.template(), x, y, z):
 
 @cached
 @ti.kernel
-def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, sky: F3D, fu: FU, lu: FU, box: I1, sc: ti.i32):
+def liquid_shade(za: F2, thick: F2, bgc: U32, lcol: BUF, sky: F3D, fu: FU, lu: FU, box: I1):
     """Normals from the smoothed depth; Fresnel, refraction, absorption; into ``lcol`` (empty where
-    no liquid: every pixel of the box is written, so nothing needs clearing)."""
-    FW, FH = buf.shape[0], buf.shape[1]
+    no liquid: every pixel of the box is written, so nothing needs clearing). The refracted
+    background comes from ``bgc`` (:func:`liquid_behind`), sampled at the nearest liquid pixel."""
+    W, H = bgc.shape[0], bgc.shape[1]
     TW, TH = thick.shape[0], thick.shape[1]
     k = fu[F_K]
     persp = fu[F_ORTHO] < 0.5
@@ -418,10 +445,10 @@ def liquid_shade(za: F2, thick: F2, buf: BUF, lcol: BUF, sky: F3D, fu: FU, lu: F
                 scale = k
                 if persp:
                     scale = k / z
-                off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -64.0, 64.0)
-                bx = ti.math.clamp(ti.cast(ti.round((x + 0.5 + off.x) * sc - 0.5), ti.i32), 0, FW - 1)
-                by = ti.math.clamp(ti.cast(ti.round((y + 0.5 + off.y) * sc - 0.5), ti.i32), 0, FH - 1)
-                behind = _color_at(buf, fu, bx, by)
+                off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -REFRACT_REACH, REFRACT_REACH)
+                bx = ti.math.clamp(ti.cast(ti.round(x + off.x), ti.i32), 0, W - 1)
+                by = ti.math.clamp(ti.cast(ti.round(y + off.y), ti.i32), 0, H - 1)
+                behind = _color_at(bgc, fu, bx, by)
                 sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
                 T = ti.exp(-sig * t)
                 scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
@@ -472,6 +499,37 @@ def _liquid_3x3(lcol: ti.template(), box: ti.template(), x: ti.i32, y: ti.i32):
     return col, zs, ok, anyv
 
 
+
+#: lanes of the integer upsample: channel c of a packed colour at bit 20 c of a u64
+LANE_MASK = 0xFF | (0xFF << 20) | (0xFF << 40)
+LANE_HALF16 = 8 | (8 << 20) | (8 << 40)
+
+
+@ti.func
+def _spread(v):
+    """The 24-bit colour of packed pixel ``v`` as three 20-bit lanes of a u64."""
+    c = v & ti.u64(0xFFFFFF)
+    return (c & ti.u64(0xFF)) | ((c & ti.u64(0xFF00)) << ti.u64(12)) | ((c & ti.u64(0xFF0000)) << ti.u64(24))
+
+
+@ti.func
+def _gather(lanes, shift: ti.template()):
+    """Three lanes shifted right by ``shift`` back into a 24-bit colour."""
+    s = (lanes >> ti.u64(shift)) & ti.u64(LANE_MASK)
+    return ti.cast(s & ti.u64(0xFF), ti.u32) | (ti.cast((s >> ti.u64(20)) & ti.u64(0xFF), ti.u32) << 8) | \
+        (ti.cast((s >> ti.u64(40)) & ti.u64(0xFF), ti.u32) << 16)
+
+
+@ti.func
+def _divide(lanes, w):
+    """Three lanes each divided by ``w`` (rounded) into a 24-bit colour."""
+    rgb = ti.u32(0)
+    for c in ti.static(range(3)):
+        q = (ti.cast((lanes >> ti.u64(20 * c)) & ti.u64(0xFFFFF), ti.u32) + w // 2) // w
+        rgb |= ti.min(q, ti.u32(255)) << (8 * c)
+    return rgb
+
+
 @cached
 @ti.kernel
 def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
@@ -487,27 +545,60 @@ def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
                     buf[X, Y] = v
     elif ti.static(sc == 2):
         # the general path below unrolled for 2: image pixel (2x + i, 2y + j) blends liquid columns
-        # x - 1 + i, x + i and rows y - 1 + j, y + j, the centre one weighted 3/4, the other 1/4; a
-        # pixel whose centre liquid pixel is empty gets at most 7/16 of the weight and stays as it is
+        # x - 1 + i, x + i and rows y - 1 + j, y + j, the centre one weighted 9/16, the others 3/16,
+        # 3/16, 1/16; a pixel whose centre liquid pixel is empty gets at most 7/16 of the weight and
+        # stays as it is. In integers: the weights in sixteenths, the three 8-bit channels spread
+        # into 20-bit lanes of one u64 so that one multiply-add blends all three
         for x in range(box[0], box[2] + 1):
             for y in range(box[1], box[3] + 1):
                 if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
-                    col, zs, ok, _anyv = _liquid_3x3(lcol, box, x, y)
-                    for i, j in ti.static(ti.ndrange(2, 2)):
-                        X, Y = 2 * x + i, 2 * y + j
-                        if X < FW and Y < FH:
-                            wsum, zsum = 0.0, 0.0
-                            csum = vec3(0.0)
-                            for dx, dy in ti.static(ti.ndrange(2, 2)):
-                                k = ti.static((i + dx) * 3 + (j + dy))
-                                w = ti.static((0.75 if i + dx == 1 else 0.25) * (0.75 if j + dy == 1 else 0.25)) * ok[k]
-                                csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
-                                zsum += w * zs[k]
-                                wsum += w
-                            if wsum >= 0.5:
-                                v = pack(zsum / wsum, csum / (255.0 * wsum))
-                                if v < buf[X, Y]:
-                                    buf[X, Y] = v
+                    lanes = ti.Vector.zero(ti.u64, 9)
+                    zs = ti.Vector.zero(ti.f32, 9)
+                    ok = ti.Vector.zero(ti.u32, 9)
+                    for a, b in ti.static(ti.ndrange(3, 3)):
+                        xx, yy = x + a - 1, y + b - 1
+                        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                            v = lcol[xx, yy]
+                            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                                lanes[a * 3 + b] = _spread(v)
+                                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                                ok[a * 3 + b] = ti.u32(1)
+                    if ok.sum() == ti.u32(9) and 2 * x + 1 < FW and 2 * y + 1 < FH:
+                        # inside the liquid (most pixels): all four weights of each image pixel count
+                        for i, j in ti.static(ti.ndrange(2, 2)):
+                            kh = ti.static((2 * i) * 3 + 1)      # the column beside, the row beside, the corner
+                            kv = ti.static(3 + 2 * j)
+                            kd = ti.static((2 * i) * 3 + 2 * j)
+                            csum = ti.u64(9) * lanes[4] + ti.u64(3) * (lanes[kh] + lanes[kv]) + lanes[kd]
+                            zq = (9.0 * zs[4] + 3.0 * (zs[kh] + zs[kv]) + zs[kd]) * 0.0625
+                            v = (ti.cast(ti.bit_cast(zq, ti.u32), ti.u64) << ti.u64(32)) | \
+                                ti.cast(_gather(csum + ti.u64(LANE_HALF16), 4), ti.u64)
+                            if v < buf[2 * x + i, 2 * y + j]:
+                                buf[2 * x + i, 2 * y + j] = v
+                    else:
+                        for i, j in ti.static(ti.ndrange(2, 2)):
+                            X, Y = 2 * x + i, 2 * y + j
+                            if X < FW and Y < FH:
+                                wsum = ti.u32(0)
+                                csum = ti.u64(0)
+                                zsum = 0.0
+                                for dx, dy in ti.static(ti.ndrange(2, 2)):
+                                    k = ti.static((i + dx) * 3 + (j + dy))
+                                    w16 = ti.static((3 if i + dx == 1 else 1) * (3 if j + dy == 1 else 1))
+                                    w = ok[k] * ti.u32(w16)
+                                    csum += ti.cast(w, ti.u64) * lanes[k]
+                                    zsum += ti.cast(w, ti.f32) * zs[k]
+                                    wsum += w
+                                if wsum >= ti.u32(8):
+                                    rgb = ti.u32(0)
+                                    if wsum == ti.u32(16):      # all four: a shift rounds the three lanes
+                                        rgb = _gather(csum + ti.u64(LANE_HALF16), 4)
+                                    else:
+                                        rgb = _divide(csum, wsum)
+                                    bits = ti.bit_cast(ti.max(zsum / ti.cast(wsum, ti.f32), 0.0), ti.u32)
+                                    v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
+                                    if v < buf[X, Y]:
+                                        buf[X, Y] = v
     else:
         # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
         # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
@@ -599,6 +690,7 @@ class LiquidPass:
         self.thick2 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))   # blurred along x
         self.thick3 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))   # and along y: what shade reads
         self.lcol = ti.ndarray(ti.u64, (W, H))
+        self.bgc = ti.ndarray(ti.u32, (W, H))   # what is behind the liquid (liquid_behind)
         self.nrm = None         # normals, computed only when asked for (normals())
         self.box = ti.ndarray(ti.i32, 4)
         self._box0 = np.array([W, H, -1, -1], np.int32)
@@ -673,7 +765,8 @@ class LiquidPass:
         for _ in range(int(iterations)):
             liquid_filter(self.za, self.zb, fu, lu, self.box, 0)
             liquid_filter(self.zb, self.za, fu, lu, self.box, 1)
-        liquid_shade(self.za, self.thick3, buf, self.lcol, self.sky, fu, lu, self.box, sc)
+        liquid_behind(buf, self.bgc, self.box, sc)
+        liquid_shade(self.za, self.thick3, self.bgc, self.lcol, self.sky, fu, lu, self.box)
         liquid_commit(self.lcol, buf, self.box, sc)
         spray = self._spray
         if spray:
