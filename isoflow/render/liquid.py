@@ -226,22 +226,32 @@ FILTER_TAPS = 6
 @ti.kernel
 def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()):
     """One separable pass of the narrow-range Gaussian along ``axis`` (0 = x, 1 = y)."""
-    k = fu[F_K]
+    fk = lu[L_FILTER] * fu[F_K]        # the filter radius in pixels at depth 1 (perspective)
+    persp = fu[F_ORTHO] < 0.5
+    inv2 = 0.0
+    if fk > 0.0:
+        inv2 = 2.0 / (fk * fk)         # 1 / (2 sigma^2) = 2 z0^2 / fk^2 with sigma = rpx / 2
+    maxf = ti.cast(lu[L_MAXF], ti.i32)
+    thr = lu[L_RANGE]
     for x in range(box[0], box[2] + 1):
         for y in range(box[1], box[3] + 1):
             z0 = src[x, y]
             out = z0
             if z0 > 0.0:
-                rpx = lu[L_FILTER] * k
-                if fu[F_ORTHO] < 0.5:
-                    rpx = rpx / z0
-                R = ti.min(ti.cast(rpx, ti.i32), ti.cast(lu[L_MAXF], ti.i32))
+                rpx = fk
+                zz = 1.0
+                if persp:
+                    rpx = fk / z0
+                    zz = z0 * z0
+                R = ti.min(ti.cast(rpx, ti.i32), maxf)
                 if R >= 1:
                     st = (R + FILTER_TAPS - 1) // FILTER_TAPS     # pixels between samples
-                    taps = R // st
-                    sigma = ti.max(0.5 * rpx, 0.5)
-                    Q = ti.exp(-1.0 * st * st / (2.0 * sigma * sigma))
-                    thr = lu[L_RANGE]
+                    taps = FILTER_TAPS                            # R // st, without a division
+                    while taps * st > R:
+                        taps -= 1
+                    # sigma = rpx / 2 (>= 0.5, as R >= 1)
+                    Q = ti.exp(-1.0 * st * st * zz * inv2)
+                    lo, hi = z0 - thr, z0 + thr
                     g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
                     acc, wsum = z0, 1.0
                     c, c0, c1 = x, box[0], box[2]     # samples stay in the box: all liquid is in it
@@ -258,8 +268,8 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
                                     zs = src[x + sgn * j * st, y]
                                 else:
                                     zs = src[x, y + sgn * j * st]
-                                if zs > 0.0 and zs <= z0 + thr:
-                                    acc += g * ti.max(zs, z0 - thr)
+                                if zs > 0.0 and zs <= hi:
+                                    acc += g * ti.max(zs, lo)
                                     wsum += g
                     out = acc / wsum
             dst[x, y] = out
@@ -318,10 +328,9 @@ def thickness_blur(src: F2, dst: F2, raw: U32, box: I1, R: ti.i32, axis: ti.temp
 
 @ti.func
 def _view_pos(fu: ti.template(), x, y, z):
-    k = fu[F_K]
-    s = 1.0 / k
+    s = 1.0 / fu[F_K]
     if fu[F_ORTHO] < 0.5:
-        s = z / k
+        s *= z
     return vec3((x + 0.5 - fu[F_CX]) * s, (y + 0.5 - fu[F_CY]) * s, -z)
 
 
@@ -441,7 +450,7 @@ def liquid_shade(za: F2, thick: F2, bgc: U32, lcol: BUF, sky: F3D, fu: FU, lu: F
                           fu[F_VIEW + 1] * Rv.x + fu[F_VIEW + 5] * Rv.y + fu[F_VIEW + 9] * Rv.z,
                           fu[F_VIEW + 2] * Rv.x + fu[F_VIEW + 6] * Rv.y + fu[F_VIEW + 10] * Rv.z)
                 refl = _sky(lu, sky, Rw)      # unit: the reflection of a unit V about a unit n, rotated
-                t = thick[ti.min(x // 2, TW - 1), ti.min(y // 2, TH - 1)]
+                t = thick[ti.min(x >> 1, TW - 1), ti.min(y >> 1, TH - 1)]
                 scale = k
                 if persp:
                     scale = k / z
