@@ -31,6 +31,13 @@ launch), until the mean compression residual over the fluid is below the
 tolerance (at least ``min_iterations``), or ``max_iterations`` are spent: then
 the stats say "not converged" and the step goes on. Only compression counts,
 and pressures never fall below zero, so the free surface is not pulled in.
+The tolerance is a density error per step (as SPlisHSPlasH's), so what it leaves as velocity
+grows as the step shrinks: about tolerance x H / dt over a column of height H. Measured on a
+resting column over wall weights: mean vertical speed 0.021 m/s rms at dt 0.0025 against
+0.0027 at 0.005; tolerance 0.025 at dt 0.0025 gives 0.0043, 0.0125 gives 0.0014, while
+min_iterations 6 gives 0.020 and a full warm start 0.027. Scaling the tolerance by the step's
+share of the stage's stable step was tried: a sim.dt set small is that bound itself, so it
+changed nothing there.
 
 The update is a relaxed (``omega``, 0.5) projected Jacobi step on each agent's
 total k of the step, ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)``, as in
