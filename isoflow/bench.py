@@ -18,7 +18,8 @@ Parts (``--only``):
                ``--repeat`` rounds);
 * ``scaling``  ms per step from 10k to 200k agents;
 * ``render``   frames per second at 1280x720 for 10k and 100k particles;
-* ``memory``   RSS growth of a long render of 10k particles;
+* ``memory``   RSS growth of 3,000-frame renders of 10k agents in every look (spheres, liquid, surface,
+               additive + bloom, alpha + trails + AO), and whether it stays flat after warm-up;
 * ``flock``    a 100k-agent flock, steps per second;
 * ``tap``      a 50k-particle tap filling the jar, steps per second;
 * ``startup``  from ``isoflow render`` to the first frame written, cold and warm cache;
@@ -275,44 +276,78 @@ def _surface_times(counts) -> list[dict]:
     return out
 
 
+#: the looks the memory part renders, each for 3,000 frames (issue 12: "memory stays flat over
+#: 3,000 frames in every style"): (label, render settings)
+MEMORY_LOOKS = (("spheres", {}),
+                ("liquid", {"style": "liquid"}),
+                ("surface", {"style": "surface"}),
+                ("additive + bloom", {"blend": "additive", "bloom": 0.6}),
+                ("alpha + trails + ao", {"blend": "alpha", "trails": 0.9, "ao": 1.0}))
+#: a look's memory is flat when it grows by at most this much (MB) after the first tenth of its
+#: frames (where allocator pools, kernel caches and the encoder's buffers fill)
+FLAT_MB = 2.0
+
+
 def part_memory(args) -> None:
-    """RSS growth of a long off-screen render of 10k particles moved by a force field."""
+    """RSS growth of long off-screen renders (1280x720, a video written) of a 10,648-agent block
+    turning in front of the camera (the same work every frame: a blob left to a force spreads
+    into spray, and its surface mesh grows with it): every look of :data:`MEMORY_LOOKS` through
+    the raster backend (the pixels the GGUI canvas shows are the raster's), and spheres through
+    the GGUI canvas."""
     import tempfile
 
-    from . import Stage, behaviors as b
+    from . import Stage
     from .render import Camera, DrawList, RenderSettings, render_frames, rss_mb
     from .render.ggui import vulkan_problem
     frames = 300 if args.quick else 3000
+    warm = frames // 10
+    runs = [("ggui", "spheres", {})] + [("raster", label, kw) for label, kw in MEMORY_LOOKS]
     rows = []
-    for backend in ("ggui", "raster"):
+    for backend, label, kw in runs:
         if backend == "ggui" and vulkan_problem() is not None:
-            rows.append({"backend": backend, "frames": 0, "note": "no Vulkan"})
+            rows.append({"backend": backend, "look": label, "frames": 0, "note": "no Vulkan"})
             continue
         st = Stage(timestep="fixed", dt=1 / 30)
-        s = st.swarm("p", 10_000, space=None, size=0.01)
+        side, sp = 22, 0.05
+        s = st.swarm("p", side ** 3, space=None)
         rng = np.random.default_rng(0)
-        s.add_points(rng.uniform(-1, 1, (10_000, 3)), rng.normal(0, 0.2, (10_000, 3)))
-        s.behave(b.Spring(stiffness=1.0))
-        settings = RenderSettings(width=1280, height=720, fps=30, backend=backend, preset="veryfast")
+        g = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        pts = (g - (side - 1) / 2) * sp + rng.normal(0.0, 0.05 * sp, (side ** 3, 3))
+        s.add_points(pts, size=0.5 * sp, spacing=sp)
+        settings = RenderSettings(width=1280, height=720, fps=30, backend=backend, preset="veryfast",
+                                  shader="velocity", **kw)
         cam = Camera(position=(0.0, 0.5, 4.0), target=(0.0, 0.0, 0.0))
         dl = DrawList()
 
         def draw(i):
-            if i:
-                st.step(1 / 30)
+            a = 0.05 * i       # radians: a turn in about 4 s
+            c, sn = math.cos(a), math.sin(a)
+            s.set("pos", pts @ np.array([[c, 0.0, -sn], [0.0, 1.0, 0.0], [sn, 0.0, c]]))
             dl.clear()
-            dl.particles(s, "velocity", {}, 1.0, None)
+            dl.particles(s)
             return dl
+
+        seen = {}
+
+        def on_frame(i, _img):    # at the same point of every frame: its image just written
+            if i == warm or i == frames - 1:
+                seen[i] = rss_mb()
 
         with tempfile.TemporaryDirectory() as tmp:
             draw(0)
             before = rss_mb()
             t = time.perf_counter()
-            res = render_frames(Path(tmp) / "m.mp4", draw, cam, settings, frames=frames, progress=False)
+            res = render_frames(Path(tmp) / "m.mp4", draw, cam, settings, frames=frames, progress=False,
+                                on_frame=on_frame)
             sec = time.perf_counter() - t
-            rows.append({"backend": backend, "frames": res.frames, "fps": f"{res.frames / sec:.1f}",
-                         "RSS growth MB": f"{rss_mb() - before:+.1f}"})
-    print(_table(rows, ["backend", "frames", "fps", "RSS growth MB", "note"]))
+            end = rss_mb()
+            after = seen.get(frames - 1, end) - seen.get(warm, before)
+            rows.append({"backend": backend, "look": label, "frames": res.frames, "fps": f"{res.frames / sec:.1f}",
+                         "RSS growth MB": f"{end - before:+.1f}", "after warm-up MB": f"{after:+.1f}",
+                         "flat": "yes" if after <= FLAT_MB else "NO"})
+    print(_table(rows, ["backend", "look", "frames", "fps", "RSS growth MB", "after warm-up MB", "flat", "note"]))
+    print(f"  (RSS growth: from before the render to after it; after warm-up: from frame {warm} to the last "
+          f"frame, each read as its image is written; flat: at most {FLAT_MB:g} MB)")
     print()
 
 

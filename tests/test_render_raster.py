@@ -221,3 +221,36 @@ def test_empty_swarm_and_unknown_item(renderer):
     assert renderer.to_numpy().max() == 0
     with pytest.raises(RenderError):
         dl.add("not drawable")
+
+
+def test_a_mesh_of_a_new_size_each_frame_reuses_its_device_arrays():
+    """A surface mesh has a new size every frame: its device arrays grow only, and are reused
+    while it fits (Taichi 1.7 never frees a vector ndarray: a new one a frame leaked ~1 MB); a
+    smaller mesh in a larger array draws exactly as it does alone."""
+    cam = front_camera()
+
+    def strip(k):   # k quads side by side (2k triangles)
+        vs, fs = [], []
+        for i in range(k):
+            v, f = quad(0.0, 0.1)
+            vs.append(v + np.array([0.25 * i - 1.0, 0.0, 0.0], np.float32))
+            fs.append(f + 4 * i)
+        return np.concatenate(vs), np.concatenate(fs)
+
+    def draw(r, k):
+        dl = DrawList()
+        dl.mesh(*strip(k), color=(0.2, 0.9, 0.4))
+        r.render(dl, cam, settings())
+        return r.to_numpy()
+
+    r = Renderer(W, H)
+    draw(r, 8)
+    slot = r._slots[("m", 0)]
+    arrays = dict(slot.dev)
+    cap = arrays["f"].shape[0]
+    for k in (3, 7, 5, 1, 8):                     # all fit: the same device arrays
+        img = draw(r, k)
+        assert all(slot.dev[n] is a for n, a in arrays.items())
+        assert np.array_equal(img, draw(Renderer(W, H), k))
+    draw(r, 9)                                    # larger: grown by at least half
+    assert slot.dev["f"].shape[0] >= cap + cap // 2

@@ -707,14 +707,27 @@ class _Slot:
         self.uni = Uniforms(DRAW_SLOTS + 64)
 
     def upload(self, name: str, arr: np.ndarray, make):
+        """``arr`` on the device (re-sent only when it changed), in an array of at least its
+        length: the first ``len(arr)`` rows are it, so kernels take the count from the host.
+        Device arrays only grow (by half again at least), and are reused while they fit:
+        Taichi 1.7 never frees a vector ndarray (taichi-dev/taichi#8763), and a surface mesh,
+        a new size every frame, leaked its arrays, 1 MB a frame (``isoflow bench --only memory``)."""
         old = self.host.get(name)
         if old is not None and old.shape == arr.shape and np.array_equal(old, arr):
             return self.dev[name]
+        n = arr.shape[0]
         dev = self.dev.get(name)
-        if dev is None or old is None or old.shape != arr.shape:
-            dev = make(arr.shape[0])
+        if dev is None or dev.shape[0] < n:      # (a slot's name keeps its element type)
+            grow = 0 if dev is None else dev.shape[0] + dev.shape[0] // 2
+            dev = make(max(n, grow, 1))
             self.dev[name] = dev
-        dev.from_numpy(arr)
+        cap = dev.shape[0]
+        if cap == n:
+            dev.from_numpy(arr)
+        else:
+            pad = np.zeros((cap,) + arr.shape[1:], arr.dtype)
+            pad[:n] = arr
+            dev.from_numpy(pad)
         self.host[name] = arr.copy()
         return dev
 
@@ -991,7 +1004,7 @@ class Renderer:
     def _mesh(self, k: int, item: Mesh, fu, transparent: int) -> None:
         slot = self._slot(("m", k))
         v, f = self._mesh_arrays(slot, item)
-        nf = f.shape[0]
+        nf = len(item.faces) if isinstance(item.faces, np.ndarray) else f.shape[0]
         if nf == 0:
             return
         slot.uni.set(M_COLOR, item.color)
