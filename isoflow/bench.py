@@ -283,9 +283,12 @@ MEMORY_LOOKS = (("spheres", {}),
                 ("surface", {"style": "surface"}),
                 ("additive + bloom", {"blend": "additive", "bloom": 0.6}),
                 ("alpha + trails + ao", {"blend": "alpha", "trails": 0.9, "ao": 1.0}))
-#: a look's memory is flat when it grows by at most this much (MB) after the first tenth of its
-#: frames (where allocator pools, kernel caches and the encoder's buffers fill)
-FLAT_MB = 2.0
+#: a look's memory is flat when it grows by at most this much (MB) over the second half of its
+#: frames: by then allocator pools, kernel caches and the encoder's buffers have filled (a leak
+#: of 1 KB a frame shows as 1.5 MB there). Growth after the first tenth is printed beside it: the
+#: surface look's meshes (and splashsurf's buffers) take a new size every frame, and the
+#: allocator's high-water mark creeps up in steps that flatten out
+FLAT_MB = 1.0
 
 
 def part_memory(args) -> None:
@@ -300,7 +303,7 @@ def part_memory(args) -> None:
     from .render import Camera, DrawList, RenderSettings, render_frames, rss_mb
     from .render.ggui import vulkan_problem
     frames = 300 if args.quick else 3000
-    warm = frames // 10
+    warm, half = frames // 10, frames // 2
     runs = [("ggui", "spheres", {})] + [("raster", label, kw) for label, kw in MEMORY_LOOKS]
     rows = []
     for backend, label, kw in runs:
@@ -330,7 +333,7 @@ def part_memory(args) -> None:
         seen = {}
 
         def on_frame(i, _img):    # at the same point of every frame: its image just written
-            if i == warm or i == frames - 1:
+            if i in (warm, half, frames - 1):
                 seen[i] = rss_mb()
 
         with tempfile.TemporaryDirectory() as tmp:
@@ -341,13 +344,16 @@ def part_memory(args) -> None:
                                 on_frame=on_frame)
             sec = time.perf_counter() - t
             end = rss_mb()
-            after = seen.get(frames - 1, end) - seen.get(warm, before)
+            last = seen.get(frames - 1, end)
+            after, second = last - seen.get(warm, before), last - seen.get(half, before)
             rows.append({"backend": backend, "look": label, "frames": res.frames, "fps": f"{res.frames / sec:.1f}",
                          "RSS growth MB": f"{end - before:+.1f}", "after warm-up MB": f"{after:+.1f}",
-                         "flat": "yes" if after <= FLAT_MB else "NO"})
-    print(_table(rows, ["backend", "look", "frames", "fps", "RSS growth MB", "after warm-up MB", "flat", "note"]))
-    print(f"  (RSS growth: from before the render to after it; after warm-up: from frame {warm} to the last "
-          f"frame, each read as its image is written; flat: at most {FLAT_MB:g} MB)")
+                         "second half MB": f"{second:+.1f}", "flat": "yes" if second <= FLAT_MB else "NO"})
+    print(_table(rows, ["backend", "look", "frames", "fps", "RSS growth MB", "after warm-up MB", "second half MB",
+                        "flat", "note"]))
+    print(f"  (RSS growth: from before the render to after it; after warm-up and second half: from frame {warm} "
+          f"and from frame {half} to the last, each read as its image is written; flat: the second half at most "
+          f"{FLAT_MB:g} MB)")
     print()
 
 

@@ -708,27 +708,27 @@ class _Slot:
 
     def upload(self, name: str, arr: np.ndarray, make):
         """``arr`` on the device (re-sent only when it changed), in an array of at least its
-        length: the first ``len(arr)`` rows are it, so kernels take the count from the host.
-        Device arrays only grow (by half again at least), and are reused while they fit:
-        Taichi 1.7 never frees a vector ndarray (taichi-dev/taichi#8763), and a surface mesh,
-        a new size every frame, leaked its arrays, 1 MB a frame (``isoflow bench --only memory``)."""
-        old = self.host.get(name)
-        if old is not None and old.shape == arr.shape and np.array_equal(old, arr):
-            return self.dev[name]
+        length: the first ``len(arr)`` rows are it (the rest stale), so kernels take the count
+        from the host. Device arrays and their host copies only grow (by half again at least),
+        and are reused while the data fit: Taichi 1.7 never frees a vector ndarray
+        (taichi-dev/taichi#8763), and a surface mesh, a new size every frame, leaked its arrays,
+        1 MB a frame (``isoflow bench --only memory``); host buffers of a new size every frame
+        kept the allocator's high-water mark creeping up."""
         n = arr.shape[0]
+        old = self.host.get(name)        # (buffer of the device array's length, rows in use)
+        if old is not None and old[1] == n and old[0].shape[1:] == arr.shape[1:] and \
+                old[0].dtype == arr.dtype and np.array_equal(old[0][:n], arr):
+            return self.dev[name]
         dev = self.dev.get(name)
-        if dev is None or dev.shape[0] < n:      # (a slot's name keeps its element type)
+        if dev is None or dev.shape[0] < n or old is None or old[0].shape[1:] != arr.shape[1:]:
             grow = 0 if dev is None else dev.shape[0] + dev.shape[0] // 2
             dev = make(max(n, grow, 1))
             self.dev[name] = dev
-        cap = dev.shape[0]
-        if cap == n:
-            dev.from_numpy(arr)
-        else:
-            pad = np.zeros((cap,) + arr.shape[1:], arr.dtype)
-            pad[:n] = arr
-            dev.from_numpy(pad)
-        self.host[name] = arr.copy()
+            old = (np.zeros((dev.shape[0],) + arr.shape[1:], arr.dtype), 0)
+        buf = old[0]
+        buf[:n] = arr
+        dev.from_numpy(buf)
+        self.host[name] = (buf, n)
         return dev
 
 
