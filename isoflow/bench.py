@@ -287,7 +287,7 @@ MEMORY_LOOKS = (("spheres", {}),
 #: frames: by then allocator pools, kernel caches and the encoder's buffers have filled (a leak
 #: of 1 KB a frame shows as 1.5 MB there). Growth after the first tenth is printed beside it: the
 #: surface look's meshes (and splashsurf's buffers) take a new size every frame, and the
-#: allocator's high-water mark creeps up in steps that flatten out
+#: allocator's high-water mark creeps up in small steps (splashsurf's reconstruction alone too)
 FLAT_MB = 1.0
 
 

@@ -712,8 +712,9 @@ class _Slot:
         from the host. Device arrays and their host copies only grow (by half again at least),
         and are reused while the data fit: Taichi 1.7 never frees a vector ndarray
         (taichi-dev/taichi#8763), and a surface mesh, a new size every frame, leaked its arrays,
-        1 MB a frame (``isoflow bench --only memory``); host buffers of a new size every frame
-        kept the allocator's high-water mark creeping up."""
+        1 MB a frame (``isoflow bench --only memory``). The host copy is reused the same way, so
+        an upload allocates nothing while it fits (measured: RSS growth over 900 surface frames
+        unchanged by that, +4.7 MB either way; the device arrays were the leak)."""
         n = arr.shape[0]
         old = self.host.get(name)        # (buffer of the device array's length, rows in use)
         if old is not None and old[1] == n and old[0].shape[1:] == arr.shape[1:] and \
