@@ -55,8 +55,8 @@ corrected once (the next miss is measured against the new prediction, not agains
 nothing accumulates. Measured on the same dam break, its mean compression sampled every step
 from 0.1 s to 1 s: at tolerance 0.022% (the bench's), 0.108% without and 0.091% with (4.14
 against 4.48 iterations; 0.018% without gives 0.100% at 4.83); at the default 0.05%, 0.139%
-and 0.138% (2.26 and 2.44): there the solve's own residual is the larger part. Correcting for
-the walls' c as well removed twice as much (0.076% at 0.025%), but it feeds the walls' motion back into their push: a resting column
+and 0.138% (2.26 and 2.44): there the solve's own residual is the larger part. Correcting for the walls' c as well removed twice as much
+(0.076% at 0.025%), but it feeds the walls' motion back into their push: a resting column
 over wall weights bounced at dt 0.005 (mean vertical speed swinging by 0.037 m/s). Without the
 clamp, a drop into a jar over mirror particles at CFL 0.8 and steps of 1/60 s blew up (one
 agent's miss, corrected, overshooting the next); with it at 0.5% it lands.
