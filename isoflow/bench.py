@@ -525,12 +525,11 @@ def part_sweep(args) -> dict:
 #: the step each solver takes in ``simtime``: the stage's CFL number on its length scale (WCSPH:
 #: its smoothing length and the sound speed; DFSPH and PBF: the lattice spacing), at most sim.dt
 #: (solver, stage settings, solver Params) of the simtime part. DFSPH at the stage's CFL number (0.4,
-#: SPlisHSPlasH's 0.4 diameters) with its density tolerance at 0.022%: measured here (with its
-#: feedback on the last step's miss, the default), the cheapest pair that keeps the dam break's
-#: mean compression at or below 0.1% (0.089% at 4.5 iterations; 0.025% gives 0.102%; without the
-#: feedback it took 0.018% at 4.8 iterations for 0.098%; cfl 0.3 with 0.05% cost as much and gave
-#: 0.115%; 0.4 with 0.05% was 20% faster at 0.145%)
-SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.4, "dt": 0.005}, {"tolerance": 0.022}),
+#: SPlisHSPlasH's 0.4 diameters) with its density tolerance at 0.018%: measured here, the cheapest
+#: pair that keeps the dam break's mean compression at or below 0.1% (0.099%; 0.025% gives 0.115%
+#: since the walls' push does no work of its own, 0.096% before; cfl 0.3 with 0.05% cost as much
+#: and gave 0.115%; 0.4 with 0.05% was 20% faster at 0.145%)
+SIMTIME_SOLVERS = (("wcsph", {}, {}), ("dfsph", {"cfl": 0.4, "dt": 0.005}, {"tolerance": 0.018}),
                    ("pbf", {"cfl": 0.3, "dt": 0.005}, {}))
 
 

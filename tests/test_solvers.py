@@ -358,36 +358,3 @@ def test_a_resting_dfsph_column_does_not_bounce_at_half_the_default_step(method)
         st.substep(0.005)
         vy.append(f.get("vel")[:, 1].mean())
     assert np.std(vy) < 0.01
-
-
-def test_dfsph_corrects_for_what_its_last_prediction_missed():
-    # each agent keeps the density its solve predicted (row dfsph_predicted); the next begin pass
-    # takes the miss against the density summed there, and that solve aims at rho0 minus it. The
-    # miss sits at the walls (first-order in the step): a small dam break ends less compressed at
-    # the same tolerance (measured: 0.176% without, 0.148% with)
-    from isoflow.bench import _compression, dam_break
-    got = {}
-    for fb in (0.0, 1.0):
-        st, f = dam_break(0.025, solver="dfsph", n_side=10, tolerance=0.05, feedback=fb)
-        st.sim.cfl = 0.4
-        st.sim.dt = 0.005
-        st.prime()
-        comps, nxt = [], 0.05
-        while st.time < 0.8:
-            st.substep(st.stable_dt())
-            if st.time >= nxt:
-                comps.append(_compression(f)[0])
-                nxt += 0.05
-        got[fb] = np.mean(comps)
-        # the row holds the prediction for the density the next step sums: agent by agent
-        pred = dict(zip(f.get("id"), f.get("dfsph_predicted")))
-        st.substep(st.stable_dt())
-        rho = f.get("density")
-        miss = np.array([r - pred[i] for i, r in zip(f.get("id"), rho)]) / 1000.0
-        assert np.median(np.abs(miss)) < 1e-3 and np.abs(miss).max() < 0.05
-    assert got[1.0] < 0.9 * got[0.0], got
-
-
-def test_dfsph_feedback_is_a_parameter_with_a_range():
-    with pytest.raises(ParamError, match="feedback"):
-        solver("dfsph", smoothing=0.1, feedback=1.5)

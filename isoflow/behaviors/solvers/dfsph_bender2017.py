@@ -39,28 +39,6 @@ min_iterations 6 gives 0.020 and a full warm start 0.027. Scaling the tolerance 
 share of the stage's stable step was tried: a sim.dt set small is that bound itself, so it
 changed nothing there.
 
-**What the prediction misses.** Eq. 10 is first order in the step: the density the next step
-sums at the drifted positions differs from the predicted rho*. In the dam break of ``isoflow bench
---only simtime`` (6,859 agents, CFL 0.4, tolerance 0.05%) the agents above rest ended at 0.136%
-mean compression where the solve predicted 0.087%. The miss sits at the walls: per agent
-0.35% rms in the first layer (the walls' c above, eq. 18's collision response, the walls'
-distance field), 0.02% in the bulk (second order: +0.011% there on average); it halves with
-the step (CFL 0.2), and consecutive steps' misses of an agent correlate by 0.8 at the walls,
-0.5 in the bulk. Part of it is on purpose: the solves count the walls' share of the density change
-``c`` times. So each agent keeps its predicted density with the walls' true share (a row,
-following it through the sort), the next begin pass takes the miss ``e_i = rho_i - rho*_i``
-(clamped to :data:`FEEDBACK_CAP` rho0), and that step's density solve aims at
-``rho0 - feedback e_i``: its residual is ``rho*_i + feedback e_i - rho0``. A miss of one step is
-corrected once (the next miss is measured against the new prediction, not against rho0), so
-nothing accumulates. Measured on the same dam break, its mean compression sampled every step
-from 0.1 s to 1 s: at tolerance 0.022% (the bench's), 0.108% without and 0.091% with (4.14
-against 4.48 iterations; 0.018% without gives 0.100% at 4.83); at the default 0.05%, 0.139%
-and 0.138% (2.26 and 2.44): there the solve's own residual is the larger part. Correcting for the walls' c as well removed twice as much
-(0.076% at 0.025%), but it feeds the walls' motion back into their push: a resting column
-over wall weights bounced at dt 0.005 (mean vertical speed swinging by 0.037 m/s). Without the
-clamp, a drop into a jar over mirror particles at CFL 0.8 and steps of 1/60 s blew up (one
-agent's miss, corrected, overshooting the next); with it at 0.5% it lands.
-
 The update is a relaxed (``omega``, 0.5) projected Jacobi step on each agent's
 total k of the step, ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)``, as in
 the authors' own implementation (SPlisHSPlasH) rather than the paper's sum of
@@ -111,10 +89,6 @@ vec4 = ti.math.vec4
 #: the f1 rows DFSPH adds to its swarm: the warm starts of the two solves (k, and k dt)
 ROW_KAPPA = "dfsph_kappa"
 ROW_KAPPA_V = "dfsph_kappa_v"
-#: the density the last density solve predicted for the end of its step (0: none yet)
-ROW_PREDICTED = "dfsph_predicted"
-#: the largest miss (in rho0) the feedback corrects for (see the module docstring)
-FEEDBACK_CAP = 0.005
 
 
 @ti.func
@@ -125,8 +99,7 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
                   use_bp: ti.template(), b3: ti.template(), b1: ti.template(), bcs: ti.template(),
                   use_mp: ti.template(), m3: ti.template(), m1: ti.template(), mcs: ti.template(),
                   use_ww: ti.template(), sdf: ti.template(), zt: ti.template(), mi: ti.template(), msrc: ti.i32,
-                  divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32,
-                  prow: ti.i32, ee: ti.template(), fb: ti.f32):
+                  divergence: ti.template(), kk: ti.template(), kvrow: ti.i32, dt: ti.f32, warm: ti.f32):
     """:func:`_begin_pass` for agent i after its fluid sums (:func:`gather`): the walls' terms,
     the factor, the rows; returns its neighbour count."""
     rb, gb, cb = boundary_terms(i, xi, u, g, k, use_bp, b3, b1, bcs, False, m3, m1, mcs, use_ww, sdf, zt,
@@ -149,14 +122,6 @@ def _finish_agent(i: ti.i32, xi: vec3, rho: ti.f32, S: vec3, Q: ti.f32, cnt: ti.
     # the neighbour count in a full neighbourhood
     alpha[i] = 1.0 / den if den > 1.0e-6 * rho * rho / k.h2 else 0.0
     f1[DENSITY, i] = rho
-    # what the last step's density solve missed (see DFSPH.feedback): this density against the one
-    # it predicted for now, times the feedback share
-    e = 0.0
-    pred = f1[prow, i]
-    if pred > 0.0:
-        cap = FEEDBACK_CAP * u[FLUID_U.rest_density]
-        e = fb * ti.math.clamp(rho - pred, -cap, cap)
-    ee[i] = e
     nn[i] = cnt
     bnd[i] = vec4(gb[0], gb[1], gb[2], cb)
     if ti.static(divergence):
@@ -184,7 +149,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                 use_mp: ti.template(), m3: ND3, m1: ND1, mcs: IDX,
                 use_ww: ti.template(), sdf: SDF3, zt: ZTAB, mi: NDI, msrc: ti.i32,
                 divergence: ti.template(), kk: F1, kvrow: ti.i32, dt: ti.f32, warm: ti.f32,
-                prow: ti.i32, ee: F1, fb: ti.f32, by_cell: ti.template()) -> ti.i32:
+                by_cell: ti.template()) -> ti.i32:
     """rho_i (eq. 6 with the walls' share), the factor alpha_i, the neighbour lists with
     m_j grad W_ij, the walls' c g_b and friction; ``acc`` restarts with the viscous acceleration
     (eq. 11) and ``w3`` gets XSPH's velocity change (with ``viscous``). With ``divergence``, the
@@ -220,7 +185,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
                                                 vec3(avx[l], avy[l], avz[l]), vec3(axx[l], axy[l], axz[l]), dv[l],
                                                 f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd, viscous, w3,
                                                 use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
-                                                divergence, kk, kvrow, dt, warm, prow, ee, fb)
+                                                divergence, kk, kvrow, dt, warm)
                             most = ti.max(most, got)
                     base += LANES
                 last = i    # done
@@ -229,7 +194,7 @@ def _begin_pass(f3: ND3, f1: ND1, n: ti.i32, cs: IDX, grid: GridND, u: UNI, nbr:
             rho, S, Q, cnt, av, ax, div = gather(a, xa, f3, f1, cs, g, k, cw, nbr, gw, True, viscous, divergence)
             got = _finish_agent(a, xa, rho, S, Q, cnt, av, ax, div, f3, f1, g, k, cw, u, nbr, nn, gw, alpha, bnd,
                                 viscous, w3, use_bp, b3, b1, bcs, use_mp, m3, m1, mcs, use_ww, sdf, zt, mi, msrc,
-                                divergence, kk, kvrow, dt, warm, prow, ee, fb)
+                                divergence, kk, kvrow, dt, warm)
             most = ti.max(most, got)
         if most > nbr.shape[1]:      # an atomic only where a list overflows (rare; the lists then grow)
             ti.atomic_max(stats[0], ti.cast(most, ti.f32))
@@ -266,10 +231,9 @@ def _kick(f3: ti.template(), f1: ti.template(), n: ti.i32, nbr: ti.template(), n
 @ti.func
 def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(), nbr: ti.template(),
               nn: ti.template(), gw: ti.template(), bnd: ti.template(), dt: ti.f32, density: ti.template(),
-              mirrors: ti.template(), m3: ti.template(), mi: ti.template(), msrc: ti.i32, ee: ti.template()):
+              mirrors: ti.template(), m3: ti.template(), mi: ti.template(), msrc: ti.i32):
     """Agent i's residual at the current velocities: the predicted compression rho* - rho0
-    (``density``, eq. 10, plus the last step's miss ``ee``, see DFSPH.feedback) or D rho / Dt dt
-    (0 at a free surface)."""
+    (``density``, eq. 10) or D rho / Dt dt (0 at a free surface)."""
     rho0 = u[FLUID_U.rest_density]
     vi = f3[VEL, i]
     cnt = ti.min(nn[i], nbr.shape[1])
@@ -288,7 +252,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
             div += gw[i, t].dot(vi - f3[VEL, j])
     r = 0.0
     if ti.static(density):
-        r = f1[DENSITY, i] + ee[i] + dt * div - rho0
+        r = f1[DENSITY, i] + dt * div - rho0
     elif f1[DENSITY, i] >= u[U.surface_density] * rho0:
         r = div * dt
     return r
@@ -299,7 +263,7 @@ def _residual(i: ti.i32, f3: ti.template(), f1: ti.template(), u: ti.template(),
 def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, alpha: F1, bnd: B4, kk: F1,
                krow: ti.i32, dt: ti.f32, dtp: ti.f32, density: ti.template(), start: ti.template(),
                warm: ti.f32, stats: STATS, block: ti.i32, mirrors: ti.template(), serial: ti.template(),
-               fresh: ti.template(), m3: ND3, mi: NDI, msrc: ti.i32, ee: F1, prow: ti.i32) -> ti.f32:
+               fresh: ti.template(), m3: ND3, mi: NDI, msrc: ti.i32) -> ti.f32:
     """One Jacobi iteration of a solve, as one launch.
 
     With ``start`` (the density solve), the warm start: every agent gets ``warm`` times the
@@ -309,9 +273,8 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
     projected Jacobi update of each agent's total k for the step:
     ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)`` (eqs. 11 and 13, both r alpha / dt^2;
     the pressure may fall where an agent expands, never below zero), kept as the pending
-    change for the next kick. The density solve keeps each agent's predicted density (without
-    the miss) in the row ``prow``, for the next step's :data:`DFSPH.feedback`. Returns the sum of
-    the positive residuals over the agents (the caller divides by n rho0)."""
+    change for the next kick. Returns the sum of the positive residuals over the agents (the
+    caller divides by n rho0)."""
     if ti.static(start):
         ti.loop_config(serialize=serial)
         for i in range(n):
@@ -324,13 +287,7 @@ def _iteration(f3: ND3, f1: ND1, n: ti.i32, u: UNI, nbr: NBR, nn: IDX, gw: GW, a
         omega = u[U.omega]
         tot = 0.0
         for i in range(blk * block, ti.min(n, (blk + 1) * block)):
-            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors, m3, mi, msrc, ee)
-            if ti.static(density):
-                # the prediction with the walls' true share of the density change (the solve's
-                # rate counts it WALL_MIRROR times, on purpose: see the module docstring)
-                b = bnd[i]
-                over = (1.0 - 1.0 / WALL_MIRROR) * dt * f3[VEL, i].dot(vec3(b[0], b[1], b[2]))
-                f1[prow, i] = r - ee[i] - over + u[FLUID_U.rest_density]
+            r = _residual(i, f3, f1, u, nbr, nn, gw, bnd, dt, density, mirrors, m3, mi, msrc)
             k_now = f1[krow, i] / dtp
             kk[i] = ti.max(k_now + omega * r * alpha[i] / (dt * dt), 0.0) - k_now
             tot += ti.max(r, 0.0)
@@ -382,7 +339,7 @@ class DFSPH(ImplicitSolver):
     """Divergence-free SPH (Bender & Koschier 2015, 2017): incompressible water at CFL steps."""
 
     solver_name = "dfsph"
-    adds = {ROW_KAPPA: (1, 0.0), ROW_KAPPA_V: (1, 0.0), ROW_PREDICTED: (1, 0.0)}
+    adds = {ROW_KAPPA: (1, 0.0), ROW_KAPPA_V: (1, 0.0)}
     stats_doc = {**ImplicitSolver.stats_doc,
                  "divergence_iterations": "divergence-free solve iterations of the last substep",
                  "divergence_error": "its mean rate of compression times dt at the end, % of rho0"}
@@ -396,9 +353,6 @@ class DFSPH(ImplicitSolver):
                   doc="weight of the relaxed Jacobi update of the pressures (1: plain Jacobi, which can diverge "
                       "once pressures may fall)")
     warm_start = Param(True, doc="start each solve from the previous step's pressures (2017, section 4.3)")
-    feedback = Param(1.0, min=0.0, max=1.0,
-                     doc="share of what the last step's density solve missed (the density reached against "
-                         "the one predicted) that the next solve corrects for as well")
     surface_density = Param(0.8, min=0.0, max=1.0,
                             doc="divergence solve: agents below this density (in rho0, walls included) are at a "
                                 "free surface and left alone")
@@ -436,8 +390,7 @@ class DFSPH(ImplicitSolver):
             most = _begin_pass(s.f3, s.f1, s.n, cs, sp.grid, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"],
                                ws["bnd"], ws.stats, self._viscous(), ws["v3"], ser, *slots,
                                bool(self.divergence), ws["k"], s.attrs[ROW_KAPPA_V].row, dt,
-                               self.WARM_DIVERGENCE if self.warm_start else 0.0, s.attrs[ROW_PREDICTED].row,
-                               ws["e"], float(self.feedback), grouped_by_cell())
+                               self.WARM_DIVERGENCE if self.warm_start else 0.0, grouped_by_cell())
             if most <= ws.cap:
                 break
             ws.ensure(s.capacity, grow_to=most)
@@ -489,7 +442,7 @@ class DFSPH(ImplicitSolver):
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
                              dt, dtp, density, density and it == 0, warm, ws.stats, heavy_block(), self._mirrors, ser,
-                             not density and it == 0, *self._ghosts, ws["e"], s.attrs[ROW_PREDICTED].row) * scale
+                             not density and it == 0, *self._ghosts) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
             it += 1

@@ -504,7 +504,6 @@ class Workspace:
             "bnd": ti.Vector.ndarray(4, ti.f32, c),
             "alpha": ti.ndarray(ti.f32, c),
             "k": ti.ndarray(ti.f32, c),
-            "e": ti.ndarray(ti.f32, c),
             "v3": ti.Vector.ndarray(3, ti.f32, c),
             "w3": ti.Vector.ndarray(3, ti.f32, c),
         }
