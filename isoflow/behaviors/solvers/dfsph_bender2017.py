@@ -53,10 +53,10 @@ misses in consecutive steps correlate by 0.8 there. Its causes, each switched of
 walls' rate counted c times (with the true rate the first layer's miss fell to 0.14% rms but the
 iterations rose from 2.3 to 3.2 and the total stayed at 0.140%) and eq. 18's collision
 response (off, the second layer's systematic miss went, the first layer's grew). Tried: each
-solve aiming at rho0 minus the agent's last miss (kept in a row). Fed back whole, it halved the
-excess (0.076% at tolerance 0.025%) but fed the walls' motion into their push: a resting column
-bounced at dt 0.005. Without the walls' c part it gave 0.091% against 0.108% at tolerance 0.022%
-(about 7% less work at 0.1%, nothing at 0.05%), but at dt 0.0025 a resting column's mean vertical
+solve aiming at rho0 minus the agent's last miss (kept in a row). Fed back whole, it gave 0.076%
+against 0.118% at tolerance 0.025% (sampled every 0.1 s) but fed the walls' motion into their
+push: a resting column bounced at dt 0.005. Without the walls' c part it gave 0.091% against
+0.108% at tolerance 0.022% (sampled every step; about 7% less work at 0.1%, nothing at 0.05%), but at dt 0.0025 a resting column's mean vertical
 speed swung by 0.016 m/s rms against 0.0014 (tolerance 0.0125%): a miss corrected within one step
 moves agents by about miss x h / dt. Clamped to the tolerance it no longer shimmered and no longer
 helped. Not adopted; a wall model whose push is the transpose of the true rate and that still
