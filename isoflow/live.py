@@ -444,5 +444,7 @@ def solver_status(stage) -> list[str]:
             line = f"{s.name}: {b.solver_name} {its} it, {st.get('density_error', 0.0):.3f}%"
             if not st.get("converged", True):
                 line += " NOT CONVERGED"
+            if st.get("omega_backoffs"):
+                line += f", omega lowered {st['omega_backoffs']}x"
             out.append(line)
     return out

@@ -358,3 +358,22 @@ def test_a_resting_dfsph_column_does_not_bounce_at_half_the_default_step(method)
         st.substep(0.005)
         vy.append(f.get("vel")[:, 1].mean())
     assert np.std(vy) < 0.01
+
+
+def test_a_dfsph_solve_whose_residual_grows_lowers_omega_and_goes_on():
+    # plain Jacobi (omega 1) diverges once pressures may fall: the solve sees its residual climb
+    # above its best and lowers omega for the rest of that solve; the Param itself stays
+    from isoflow.bench import _compression, dam_break
+    from isoflow.live import solver_status
+    st, f = dam_break(0.025, solver="dfsph", n_side=10, omega=1.0)
+    st.sim.cfl = 0.4
+    st.sim.dt = 0.005
+    fl = f.behaviors["fluid"]
+    lowered, lines = 0, set()
+    while st.time < 0.6:
+        st.substep(st.stable_dt())
+        lowered += fl.solver_stats()["omega_backoffs"]
+        lines.update(solver_status(st))
+    assert lowered > 0 and fl.omega == 1.0
+    assert any("omega lowered" in ln for ln in lines)
+    assert _compression(f)[0] < 0.01 and np.isfinite(f.get("vel")).all()

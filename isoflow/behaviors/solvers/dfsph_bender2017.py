@@ -35,7 +35,8 @@ The tolerance is a density error per step (as SPlisHSPlasH's), so what it leaves
 grows as the step shrinks: about tolerance x H / dt over a column of height H. Measured on a
 resting column over wall weights: mean vertical speed 0.021 m/s rms at dt 0.0025 against
 0.0027 at 0.005; tolerance 0.025 at dt 0.0025 gives 0.0043, 0.0125 gives 0.0014, while
-min_iterations 6 gives 0.020 and a full warm start 0.027. Scaling the tolerance by the step's
+min_iterations 6 gives 0.020 and a full warm start 0.027 (all at omega 0.5; at 0.6: 0.0185
+at dt 0.0025, 0.0024 at 0.005, tolerance 0.025 0.0095 and 0.0125 0.0017). Scaling the tolerance by the step's
 share of the stage's stable step was tried: a sim.dt set small is that bound itself, so it
 changed nothing there. A velocity tolerance (the tolerance in effect min(tolerance, 100 v dt / h))
 was tried too: at v = 0.01 m/s it did not stop the shimmer (0.016 m/s at dt 0.0025: the shimmer
@@ -63,12 +64,20 @@ helped. Not adopted; a wall model whose push is the transpose of the true rate a
 rests the first layer half a spacing from the wall (volume maps, Bender et al. 2019) would remove
 the first-order part at its source.
 
-The update is a relaxed (``omega``, 0.5) projected Jacobi step on each agent's
+The update is a relaxed (``omega``, 0.6) projected Jacobi step on each agent's
 total k of the step, ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)``, as in
 the authors' own implementation (SPlisHSPlasH) rather than the paper's sum of
 non-negative increments: a pressure can fall again where its agent expands, so
 a warm start that overshoots is taken back, never below zero (plain Jacobi,
-omega = 1, diverges once pressures may fall: measured here). Warm starts
+omega = 1, diverges once pressures may fall: measured here). Measured on the dam break of
+``isoflow bench --only simtime`` at tolerance 0.018%: omega 0.5 takes 4.83 density iterations a
+step at 6,859 agents and 9.29 at 59,319; 0.6 takes 4.11 and 7.68 at the same compression (0.099%
+and 0.082%, sampled every 0.1 s), about 10% less work per simulated second; 0.7 diverged at
+59,319 agents (t = 0.109 s: the residual of a solve alternating and growing), 0.8 at 6,859. So a
+solve watches its residual: once it climbs 25% above its best after two iterations, omega is
+multiplied by 0.7 for the rest of that solve (``omega_backoffs`` in the stats). At 0.6 that
+never happened in either dam break; at 0.7 and 0.8 both ran to the end (at 2-3x the iterations).
+Warm starts
 (2017, section 4.3) begin each solve from the previous step's pressures: the
 density solve from every agent's k (mostly hydrostatic: the pressure itself
 carries over between steps of another size), the divergence solve from the
@@ -93,6 +102,10 @@ The kernel is the cubic spline for the density and its own gradient (see
 ``pressure`` row is ``p_i = (k_i + k^v_i) rho_i^2``: both solves push the agents
 over the step (at rest the divergence solve carries part of the weight).
 """
+import math
+
+import numpy as np
+
 import taichi as ti
 
 from ...backend import REDUCE_BLOCK
@@ -366,16 +379,18 @@ class DFSPH(ImplicitSolver):
     adds = {ROW_KAPPA: (1, 0.0), ROW_KAPPA_V: (1, 0.0)}
     stats_doc = {**ImplicitSolver.stats_doc,
                  "divergence_iterations": "divergence-free solve iterations of the last substep",
-                 "divergence_error": "its mean rate of compression times dt at the end, % of rho0"}
+                 "divergence_error": "its mean rate of compression times dt at the end, % of rho0",
+                 "omega_backoffs": "times a solve of the last substep lowered omega (its residual grew)"}
 
     divergence = Param(True, doc="run the divergence-free solve (2017, section 4.1): no springiness")
     divergence_tolerance = Param(0.1, min=1e-4, max=10.0,
                                  doc="divergence solve: stop when the mean rate of compression times dt is "
                                      "below this (% of rho0)")
     max_divergence_iterations = Param(100, min=1, max=10000, doc="divergence solve: at most this many iterations")
-    omega = Param(0.5, min=0.05, max=1.0,
+    omega = Param(0.6, min=0.05, max=1.0,
                   doc="weight of the relaxed Jacobi update of the pressures (1: plain Jacobi, which can diverge "
-                      "once pressures may fall)")
+                      "once pressures may fall); a solve whose residual grows lowers it for its remaining "
+                      "iterations")
     warm_start = Param(True, doc="start each solve from the previous step's pressures (2017, section 4.3)")
     surface_density = Param(0.8, min=0.0, max=1.0,
                             doc="divergence solve: agents below this density (in rho0, walls included) are at a "
@@ -389,6 +404,11 @@ class DFSPH(ImplicitSolver):
     #: (measured: none when the warm start already meets the tolerance is 6-9% faster in the dam
     #: break, but its mean compression rises from 0.145% to 0.165%)
     MIN_DIVERGENCE_ITERATIONS = 1
+    #: a solve whose residual climbs this far above its best (after two iterations) is diverging:
+    #: omega is multiplied by BACKOFF for the rest of it, never below MIN_OMEGA
+    BACKOFF_GROWTH = 1.25
+    BACKOFF = 0.7
+    MIN_OMEGA = 0.1
 
     def write_solver_uniforms(self, u) -> None:
         U.pack(u, self)
@@ -419,7 +439,7 @@ class DFSPH(ImplicitSolver):
                 break
             ws.ensure(s.capacity, grow_to=most)
         self._stats = {"iterations": 0, "divergence_iterations": 0, "density_error": 0.0,
-                       "divergence_error": 0.0, "converged": True}
+                       "divergence_error": 0.0, "converged": True, "omega_backoffs": 0}
         if self.divergence:
             it, err = self._solve(dt, density=False)
             self._stats["divergence_iterations"] = it
@@ -462,6 +482,11 @@ class DFSPH(ImplicitSolver):
         dtp = 1.0 if density else dt
         scale = 100.0 / (s.n * self.rest_density)
         warm = (self.WARM_DENSITY if density else self.WARM_DIVERGENCE) if self.warm_start else 0.0
+        omega = float(self.omega)
+        if self.uniforms.host[U.omega] != np.float32(omega):    # an earlier solve backed it off
+            U.put(self.uniforms, omega=omega)
+            u = self.uniforms.sync()
+        best = math.inf
         it = 0
         while True:
             err = _iteration(s.f3, s.f1, s.n, u, ws["nbr"], ws["nn"], ws["gw"], ws["alpha"], ws["bnd"], kk, row,
@@ -469,6 +494,17 @@ class DFSPH(ImplicitSolver):
                              not density and it == 0, *self._ghosts) * scale
             if (err <= tol and it >= lo) or it >= hi:
                 break
+            # relaxed Jacobi diverges where omega is too large for the system: its highest mode flips
+            # sign every iteration and grows, so the residual climbs back above its best; then omega
+            # backs off for the rest of this solve (see the omega Param)
+            if err < best:
+                best = err
+            elif it >= 2 and err > self.BACKOFF_GROWTH * best and omega > self.MIN_OMEGA:
+                omega = max(omega * self.BACKOFF, self.MIN_OMEGA)
+                U.put(self.uniforms, omega=omega)
+                u = self.uniforms.sync()
+                self._stats["omega_backoffs"] = self._stats.get("omega_backoffs", 0) + 1
+                best = err
             it += 1
         if err > tol:
             self._stats["converged"] = False
