@@ -36,9 +36,9 @@ grows as the step shrinks: about tolerance x H / dt over a column of height H. M
 resting column over wall weights: mean vertical speed 0.021 m/s rms at dt 0.0025 against
 0.0027 at 0.005; tolerance 0.025 at dt 0.0025 gives 0.0043, 0.0125 gives 0.0014, while
 min_iterations 6 gives 0.020 and a full warm start 0.027 (all at omega 0.5; at 0.6: 0.0185
-at dt 0.0025, 0.0024 at 0.005, tolerance 0.025 0.0095 and 0.0125 0.0017). Scaling the tolerance by the step's
-share of the stage's stable step was tried: a sim.dt set small is that bound itself, so it
-changed nothing there. A velocity tolerance (the tolerance in effect min(tolerance, 100 v dt / h))
+at dt 0.0025, 0.0024 at 0.005, tolerance 0.025 0.0095 and 0.0125 0.0017). Scaling the tolerance
+by the step's share of the stage's stable step was tried: a sim.dt set small is that bound
+itself, so it changed nothing there. A velocity tolerance (the tolerance in effect min(tolerance, 100 v dt / h))
 was tried too: at v = 0.01 m/s it did not stop the shimmer (0.016 m/s at dt 0.0025: the shimmer
 falls steeply only below 0.025%), and since a CFL-bound step shrinks as the flow speeds up, it
 tightens the solve in fast flows, where an absolute velocity error matters least.
@@ -57,9 +57,9 @@ response (off, the second layer's systematic miss went, the first layer's grew).
 solve aiming at rho0 minus the agent's last miss (kept in a row). Fed back whole, it gave 0.076%
 against 0.118% at tolerance 0.025% (sampled every 0.1 s) but fed the walls' motion into their
 push: a resting column bounced at dt 0.005. Without the walls' c part it gave 0.091% against
-0.108% at tolerance 0.022% (sampled every step; about 7% less work at 0.1%, nothing at 0.05%), but at dt 0.0025 a resting column's mean vertical
-speed swung by 0.016 m/s rms against 0.0014 (tolerance 0.0125%): a miss corrected within one step
-moves agents by about miss x h / dt. Clamped to the tolerance it no longer shimmered and no longer
+0.108% at tolerance 0.022% (sampled every step; about 7% less work at 0.1%, nothing at 0.05%),
+but at dt 0.0025 a resting column's mean vertical speed swung by 0.016 m/s rms against 0.0014
+(tolerance 0.0125%): a miss corrected within one step moves agents by about miss x h / dt. Clamped to the tolerance it no longer shimmered and no longer
 helped. Not adopted; a wall model whose push is the transpose of the true rate and that still
 rests the first layer half a spacing from the wall (volume maps, Bender et al. 2019) would remove
 the first-order part at its source.
