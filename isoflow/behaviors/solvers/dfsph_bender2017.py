@@ -33,18 +33,18 @@ the stats say "not converged" and the step goes on. Only compression counts,
 and pressures never fall below zero, so the free surface is not pulled in.
 The tolerance is a density error per step (as SPlisHSPlasH's), so what it leaves as velocity
 grows as the step shrinks: about tolerance x H / dt over a column of height H. Measured on a
-resting column over wall weights: mean vertical speed 0.021 m/s rms at dt 0.0025 against
-0.0027 at 0.005; tolerance 0.025 at dt 0.0025 gives 0.0043, 0.0125 gives 0.0014, while
-min_iterations 6 gives 0.020 and a full warm start 0.027 (all at omega 0.5; at 0.6: 0.0185
-at dt 0.0025, 0.0024 at 0.005, tolerance 0.025 0.0095 and 0.0125 0.0017). Scaling the tolerance
-by the step's share of the stage's stable step was tried: a sim.dt set small is that bound
-itself, so it changed nothing there. A velocity tolerance (the tolerance in effect min(tolerance, 100 v dt / h))
-was tried too: at v = 0.01 m/s it did not stop the shimmer (0.016 m/s at dt 0.0025: the shimmer
+resting column over wall weights: mean vertical speed 0.021 m/s rms at dt 0.0025 against 0.0027
+at 0.005; tolerance 0.025 at dt 0.0025 gives 0.0043, 0.0125 gives 0.0014, while min_iterations 6
+gives 0.020 and a full warm start 0.027 (all at omega 0.5; at 0.6: 0.0185 at dt 0.0025, 0.0024
+at 0.005, tolerance 0.025 0.0095 and 0.0125 0.0017). Scaling the tolerance by the step's share
+of the stage's stable step was tried: a sim.dt set small is that bound itself, so it changed
+nothing there. A velocity tolerance (the tolerance in effect min(tolerance, 100 v dt / h)) was
+tried too: at v = 0.01 m/s it did not stop the shimmer (0.016 m/s at dt 0.0025: the shimmer
 falls steeply only below 0.025%), and since a CFL-bound step shrinks as the flow speeds up, it
 tightens the solve in fast flows, where an absolute velocity error matters least.
 
-**What the prediction misses** (measured; nothing adopted). Eq. 10 is first order in the step, so
-the density the next step sums differs from the predicted rho*. In the dam break of ``isoflow
+**What the prediction misses** (measured; nothing adopted). Eq. 10 is first order in the step,
+so the density the next step sums differs from the predicted rho*. In the dam break of ``isoflow
 bench --only simtime`` (6,859 agents, CFL 0.4) at tolerance 0.05% the agents above rest ended at
 0.136% mean compression where the solve had predicted 0.087%, which is why the bench needs
 0.018% for 0.1% (SPlisHSPlasH's 0.05% gives it 0.10%). Per agent the miss is 0.3-0.45% rms in
@@ -52,17 +52,17 @@ the first layer at a wall, 0.17-0.26% in the second and 0.02% in the bulk (+0.01
 there: second order); at the walls it halves with the CFL number (first order), and an agent's
 misses in consecutive steps correlate by 0.8 there. Its causes, each switched off in turn: the
 walls' rate counted c times (with the true rate the first layer's miss fell to 0.14% rms but the
-iterations rose from 2.3 to 3.2 and the total stayed at 0.140%) and eq. 18's collision
-response (off, the second layer's systematic miss went, the first layer's grew). Tried: each
-solve aiming at rho0 minus the agent's last miss (kept in a row). Fed back whole, it gave 0.076%
-against 0.118% at tolerance 0.025% (sampled every 0.1 s) but fed the walls' motion into their
-push: a resting column bounced at dt 0.005. Without the walls' c part it gave 0.091% against
-0.108% at tolerance 0.022% (sampled every step; about 7% less work at 0.1%, nothing at 0.05%),
-but at dt 0.0025 a resting column's mean vertical speed swung by 0.016 m/s rms against 0.0014
-(tolerance 0.0125%): a miss corrected within one step moves agents by about miss x h / dt. Clamped to the tolerance it no longer shimmered and no longer
-helped. Not adopted; a wall model whose push is the transpose of the true rate and that still
-rests the first layer half a spacing from the wall (volume maps, Bender et al. 2019) would remove
-the first-order part at its source.
+iterations rose from 2.3 to 3.2 and the total stayed at 0.140%) and eq. 18's collision response
+(off, the second layer's systematic miss went, the first layer's grew). Tried: each solve aiming
+at rho0 minus the agent's last miss (kept in a row). Fed back whole, it gave 0.076% against
+0.118% at tolerance 0.025% (sampled every 0.1 s) but fed the walls' motion into their push: a
+resting column bounced at dt 0.005. Without the walls' c part it gave 0.091% against 0.108% at
+tolerance 0.022% (sampled every step; about 7% less work at 0.1%, nothing at 0.05%), but at dt
+0.0025 a resting column's mean vertical speed swung by 0.016 m/s rms against 0.0014 (tolerance
+0.0125%): a miss corrected within one step moves agents by about miss x h / dt. Clamped to the
+tolerance it no longer shimmered and no longer helped. Not adopted; a wall model whose push is
+the transpose of the true rate and that still rests the first layer half a spacing from the wall
+(volume maps, Bender et al. 2019) would remove the first-order part at its source.
 
 The update is a relaxed (``omega``, 0.6) projected Jacobi step on each agent's
 total k of the step, ``k_i <- max(k_i + omega r_i alpha_i / dt^2, 0)``, as in
