@@ -104,8 +104,6 @@ over the step (at rest the divergence solve carries part of the weight).
 """
 import math
 
-import numpy as np
-
 import taichi as ti
 
 from ...backend import REDUCE_BLOCK
@@ -483,9 +481,8 @@ class DFSPH(ImplicitSolver):
         scale = 100.0 / (s.n * self.rest_density)
         warm = (self.WARM_DENSITY if density else self.WARM_DIVERGENCE) if self.warm_start else 0.0
         omega = float(self.omega)
-        if self.uniforms.host[U.omega] != np.float32(omega):    # an earlier solve backed it off
-            U.put(self.uniforms, omega=omega)
-            u = self.uniforms.sync()
+        U.put(self.uniforms, omega=omega)     # an earlier solve may have backed it off
+        u = self.uniforms.sync()              # (uploads only if it did)
         best = math.inf
         it = 0
         while True:
@@ -503,7 +500,7 @@ class DFSPH(ImplicitSolver):
                 omega = max(omega * self.BACKOFF, self.MIN_OMEGA)
                 U.put(self.uniforms, omega=omega)
                 u = self.uniforms.sync()
-                self._stats["omega_backoffs"] = self._stats.get("omega_backoffs", 0) + 1
+                self._stats["omega_backoffs"] += 1
                 best = err
             it += 1
         if err > tol:
