@@ -3,7 +3,7 @@
 ``cpu`` is the default (and what the tests use); ``gpu`` picks the best GPU
 backend Taichi finds, ``cuda``, ``vulkan``, ``metal`` and ``opengl`` name one.
 The environment variable ``ISOFLOW_ARCH`` sets the default; ``ISOFLOW_KERNEL_CACHE``
-names the folder of Taichi's offline kernel cache (default: Taichi's own).
+names the folder of Taichi's offline kernel cache (default: a folder of isoflow's in Taichi's own).
 """
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ from .errors import IsoflowError
 ARCHS = ("cpu", "gpu", "cuda", "vulkan", "metal", "opengl")
 
 _state: dict = {"arch": None}
+#: isoflow's folder in Taichi's offline kernel cache (see :func:`init`)
+CACHE_FOLDER = "isoflow-dynamic-cpu-loops"
 
 
 def _ti_arch(name: str):
@@ -41,9 +43,18 @@ def init(arch: str | None = None, *, seed: int = 0, debug: bool = False) -> str:
                                f"cannot switch to {arch!r} in the same process")
         return arch
     kw = {}
-    cache = os.environ.get("ISOFLOW_KERNEL_CACHE")
-    if cache:  # where Taichi keeps compiled kernels (the offline cache); bench uses a fresh one for "cold"
-        kw["offline_cache_file_path"] = cache
+    # CPU loops: Taichi 1.7's default rewrites a parallel range-for into one block per thread,
+    # each at least 512 iterations long, so a loop over fewer than 1,024 items (the pixel
+    # passes' columns, a grid's rows) ran on one thread of two: measured, the liquid's shade
+    # pass on 368 columns kept 1.0 cores busy. Without the rewrite, tasks of
+    # min(512, n / (32 threads)) iterations go to whichever thread is free
+    kw["make_cpu_multithreading_loop"] = False
+    # where Taichi keeps compiled kernels (the offline cache; bench uses a fresh one for "cold"). Its
+    # key leaves out the loop scheduling above, so isoflow keeps its own folder under Taichi's: a
+    # cache filled by another setting would hand back kernels scheduled the other way
+    cache = os.environ.get("ISOFLOW_KERNEL_CACHE") or os.path.join(
+        ti.lang.impl.default_cfg().offline_cache_file_path, CACHE_FOLDER)
+    kw["offline_cache_file_path"] = cache
     with contextlib.redirect_stdout(io.StringIO()):  # Taichi prints "[Taichi] Starting on arch=..."
         ti.init(arch=_ti_arch(arch), default_fp=ti.f32, default_ip=ti.i32, random_seed=seed,
                 offline_cache=True, debug=debug, log_level=ti.WARN, **kw)
