@@ -194,3 +194,14 @@ def test_a_taichi_without_the_internals_gets_plain_kernels(monkeypatch):
         assert probe.cached(_axpy) is _axpy and probe.cached(_into_field) is _into_field
     assert len(_ours(record)) == 1
     _same_as_taichi(probe.cached(_axpy))
+
+
+def test_cpu_loops_are_tasks_any_thread_takes_and_the_kernel_cache_is_isoflows_own():
+    """Taichi's default CPU scheduling gives a loop of under 1,024 items (the pixel passes over a
+    liquid's columns) one thread: isoflow turns it off, and, as Taichi's cache key leaves that
+    setting out, keeps its compiled kernels in a folder of its own."""
+    from isoflow import backend
+    cfg = ti.lang.impl.current_cfg()
+    assert cfg.make_cpu_multithreading_loop is False
+    if not os.environ.get("ISOFLOW_KERNEL_CACHE"):
+        assert os.path.basename(os.path.normpath(cfg.offline_cache_file_path)) == backend.CACHE_FOLDER

@@ -666,7 +666,8 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
     (blended meshes or sprites, spray, bloom, trails, AO); without, those buffers are not read.
     ``packed`` (an image width a multiple of 4): the image is written through ``words``, the same
     memory as (H, 3 W / 4) u32, four pixels as three word stores instead of twelve byte stores
-    (measured: the resolve of a 1280x720 frame 4.1 -> 2.4 ms)."""
+    (measured on a 1280x720 frame, kernel profiler, three alternating runs: 6.6-7.2 -> 5.4-6.5 ms;
+    the store loop alone, every pixel empty: 2.9-5.4 -> 1.6-3.1 ms)."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
