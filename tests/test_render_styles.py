@@ -101,6 +101,35 @@ def test_bloom_spreads_additive_light():
     assert (glow >= plain).all()
 
 
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_bloom_blur_is_a_normalised_gaussian_and_the_same_every_run(axis):
+    """One pass of the bloom's separable blur against numpy: weights exp(-j^2 / 2 sigma^2),
+    sigma = R / 2 for R = round(bloom_radius / 2), edges clamped, divided by their sum. Its
+    weights' sum once came from a parallel loop whose running products raced: the glow came
+    out about 40% too dim and differed from run to run."""
+    import taichi as ti
+    from isoflow.render import raster as rr
+    from isoflow.uniforms import Uniforms
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0.0, 1.0, (80, 60, 3)).astype(np.float32)
+    src, dst = ti.ndarray(ti.f32, base.shape), ti.ndarray(ti.f32, base.shape)
+    src.from_numpy(base)
+    fu = Uniforms(rr.FRAME_SLOTS)
+    fu.host[rr.F_BLOOM_R] = 8.0
+    R = 4
+    w = np.exp(-np.arange(-R, R + 1) ** 2 / (2.0 * (0.5 * R) ** 2))
+    w /= w.sum()
+    n = base.shape[axis]
+    want = sum(wj * np.take(base.astype(np.float64), np.clip(np.arange(n) + j, 0, n - 1), axis=axis)
+               for j, wj in zip(range(-R, R + 1), w))
+    runs = []
+    for _ in range(20):
+        rr._bloom_pass(src, dst, fu.sync(), axis)
+        runs.append(dst.to_numpy())
+    np.testing.assert_allclose(runs[0], want, atol=1e-5)
+    assert all(np.array_equal(r, runs[0]) for r in runs)
+
+
 USER_SHADER = '''
 """Halo: half transparent, twice as big, colored by a row a behavior added."""
 import taichi as ti
