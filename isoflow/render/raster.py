@@ -541,14 +541,15 @@ def _bloom_down(addp: BUF, dst: ACCB):
 @ti.kernel
 def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, axis: ti.template()):
     """One separable Gaussian pass along ``axis`` over the half-resolution light. Each pixel sums
-    its own weights: they were summed before the pixel loop in a top-level loop, which Taichi
-    runs in parallel, and the pixel loop reassigned the same kernel-scope running products, so
-    threads raced on them (the glow came out ~40% too dim and differed from run to run)."""
+    its own weights, in names of its own: they were summed before the pixel loop in a top-level
+    loop, which Taichi runs in parallel, and the pixel loop reassigned the same kernel-scope
+    running products, so threads raced on them (the glow came out ~40% too dim and differed
+    from run to run). The kernel-scope values left are only read in the loop."""
     W, H = src.shape[0], src.shape[1]
+    R = ti.max(1, ti.cast(fu[F_BLOOM_R] * 0.5 + 0.5, ti.i32))
+    sigma = ti.max(0.5 * R, 0.5)
+    q = ti.exp(-1.0 / (2.0 * sigma * sigma))
     for x, y in ti.ndrange(W, H):
-        R = ti.max(1, ti.cast(fu[F_BLOOM_R] * 0.5 + 0.5, ti.i32))
-        sigma = ti.max(0.5 * R, 0.5)
-        q = ti.exp(-1.0 / (2.0 * sigma * sigma))
         c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
         norm = 1.0
         g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
