@@ -235,17 +235,23 @@ def part_render(args) -> dict:
     rows = benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None)
     rows += benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None,
                       backends=("raster",), style="liquid")
+    # the same agents in the order a simulation leaves them (sorted by cell), which the splats walk
+    # nearest first (render.raster.front_to_back)
+    for style in ("spheres", "liquid"):
+        rows += benchmark(width=1280, height=720, counts=counts, frames=10 if args.quick else 30, log=None,
+                          backends=("raster",), style=style, order="cell")
     for r in rows:
         t = RENDER_TARGETS_MS.get((r["style"], r["count"]))
         if t is not None and r.get("backend") == "raster":
             r["target_ms"] = t
             if "ms" in r:
                 r["meets_target"] = bool(r["ms"] <= t)
-    table = [{"backend": r["backend"], "style": r["style"], "particles": r["count"],
+    table = [{"backend": r["backend"], "style": r["style"], "order": r["order"], "particles": r["count"],
               "fps": f"{r['fps']:.1f}" if "fps" in r else r.get("error", "")[:60],
               "ms/frame": f"{r['ms']:.1f}" if "ms" in r else "",
               "target": f"<= {r['target_ms']:g} ms" if "target_ms" in r else ""} for r in rows]
-    print(_table(table, ["backend", "style", "particles", "fps", "ms/frame", "target"]) if table else "  (no figures)")
+    print(_table(table, ["backend", "style", "order", "particles", "fps", "ms/frame", "target"]) if table
+          else "  (no figures)")
     surf = _surface_times((7_000,) if args.quick else (7_000, 60_000))
     print(_table(surf, ["agents", "vertices", "triangles", "ms/mesh"]))
     print("  (memory over a long render: part 'memory')")

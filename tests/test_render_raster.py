@@ -254,3 +254,33 @@ def test_a_mesh_of_a_new_size_each_frame_reuses_its_device_arrays():
         assert np.array_equal(img, draw(Renderer(W, H), k))
     draw(r, 9)                                    # larger: grown by at least half
     assert slot.dev["f"].shape[0] >= cap + cap // 2
+
+
+@pytest.mark.parametrize("position, walk", [((0.0, 0.5, 5.0), 1), ((0.0, 0.5, -5.0), 0), ((5.0, 0.5, 0.0), 1),
+                                            ((0.5, -5.0, 0.2), 0)])
+@pytest.mark.parametrize("style", ["spheres", "liquid"])
+def test_the_splats_walk_nearest_first_and_the_picture_does_not_depend_on_the_walk(position, walk, style):
+    """Agents sorted as a GridSpace sorts them (z, then y, then x) are walked nearest first
+    (``front_to_back``); the image is the same for any order of the agents."""
+    from isoflow.render.raster import front_to_back
+    rng = np.random.default_rng(3)
+    n = 3000
+    pts = rng.uniform(-1.0, 1.0, (n, 3))
+    cells = np.floor((pts + 1.0) / 0.25).astype(int)
+    by_cell = np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))
+    cols = rng.uniform(0.0, 1.0, (n, 3))
+    cam = Camera(position=position, target=(0.0, 0.0, 0.0))
+    assert front_to_back(cam.view_matrix()) == walk
+    images = []
+    for order in (by_cell, rng.permutation(n), by_cell[::-1]):
+        st = Stage()
+        s = st.swarm("p", n, space=None)
+        s.add_points(pts[order], color=cols[order], size=0.06)
+        dl = DrawList()
+        dl.particles(s, style=style)
+        r = Renderer(W, H)
+        r.render(dl, cam, RenderSettings(width=W, height=H, shader="constant", ambient=0.3, specular=0.2))
+        images.append(r.to_numpy())
+    assert images[0].any()
+    for im in images[1:]:
+        np.testing.assert_array_equal(im, images[0])

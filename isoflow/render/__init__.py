@@ -272,15 +272,20 @@ def rss_mb() -> float:
 def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
               backends=("raster", "ggui", "ggui-scene"), frames: int = 30, warmup: int = 3,
               shader: str = "velocity", log: Callable[[str], None] | None = print,
-              style: str = "spheres") -> list[dict]:
+              style: str = "spheres", order: str = "random") -> list[dict]:
     """Frames per second (render + read back to uint8) and RSS growth per backend and count.
 
     The scene: ``count`` agents at random in a unit-radius cube, radius half their mean
     spacing, colored by the ``shader``, camera 3.5 units away. No simulation runs, so the
     numbers are the renderer's alone. Backends that cannot run (no Vulkan) are reported
-    with ``error``. ``style``: ``render.style`` of the draw (spheres, liquid). Returns one dict
-    per (backend, count): ``backend, style, count, fps, ms, rss_growth_mb, mb_per_frame, frames``.
+    with ``error``. ``style``: ``render.style`` of the draw (spheres, liquid). ``order``: the
+    agents' order in memory, ``random`` or ``cell`` (sorted by cells of twice their spacing,
+    z then y then x, as a :class:`~isoflow.space.GridSpace` leaves a simulated swarm). Returns
+    one dict per (backend, count): ``backend, style, order, count, fps, ms, rss_growth_mb,
+    mb_per_frame, frames``.
     """
+    if order not in ("random", "cell"):
+        raise ValueError(f"order = {order!r}: expected 'random' or 'cell'")
     from ..stage import Stage
     results = []
     rng = np.random.default_rng(1)
@@ -292,6 +297,10 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
         pts = rng.uniform(-1.0, 1.0, (int(c), 3)).astype(np.float32)
         vel = rng.normal(0.0, 1.0, (int(c), 3)).astype(np.float32)
         sp = 2.0 / int(c) ** (1.0 / 3.0)
+        if order == "cell":
+            cell = np.floor((pts + 1.0) / (2.0 * sp)).astype(np.int64)
+            by_cell = np.lexsort((cell[:, 0], cell[:, 1], cell[:, 2]))
+            pts, vel = pts[by_cell], vel[by_cell]
         s.add_points(pts, vel, size=0.5 * sp, spacing=sp)
         swarms[c] = s
     for be in backends:
@@ -300,7 +309,7 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
             src = FrameSource(settings)
         except RenderError as e:
             for c in counts:
-                results.append({"backend": be, "style": style, "count": int(c), "error": str(e)})
+                results.append({"backend": be, "style": style, "order": order, "count": int(c), "error": str(e)})
                 if log:
                     log(f"{be:10s} {int(c):>7d} particles: skipped ({e})")
             continue
@@ -316,7 +325,8 @@ def benchmark(width: int = 1280, height: int = 720, counts=(10_000, 100_000),
                     src.frame(dl, cam)
                 dt = time.perf_counter() - t0
                 grow = rss_mb() - r0
-                res = {"backend": be, "style": style, "count": int(c), "frames": frames, "fps": frames / dt,
+                res = {"backend": be, "style": style, "order": order, "count": int(c), "frames": frames,
+                       "fps": frames / dt,
                        "ms": 1000.0 * dt / frames, "rss_growth_mb": grow, "mb_per_frame": grow / frames,
                        "width": width, "height": height}
                 results.append(res)

@@ -68,11 +68,12 @@ L_SLOTS = 32
 
 @cached
 @ti.kernel
-def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: U32, acc: ALPB,
-                 box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
+def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, rev: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: U32,
+                 acc: ALPB, box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
     """phase 0: depth and thickness of the liquid agents (``fu`` the frame uniforms scaled to the
     liquid's resolution, ``sc`` full-resolution pixels per liquid pixel); phase 1: the spray as soft
-    sprites (``fu`` at full resolution, ``sc`` = 1)."""
+    sprites (``fu`` at full resolution, ``sc`` = 1). ``rev``: walk the agents last to first
+    (:func:`isoflow.render.raster.front_to_back`)."""
     W = ti.cast(fu[F_W], ti.i32)
     H = ti.cast(fu[F_H], ti.i32)
     FW, FH = buf.shape[0], buf.shape[1]
@@ -80,7 +81,10 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U3
     TW, TH = thick.shape[0], thick.shape[1]
     near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
     ti.loop_config(serialize=serial)
-    for i in range(n):
+    for t in range(n):
+        i = t
+        if rev:
+            i = n - 1 - t
         pos = f3[POS, i]
         v = to_view(fu, pos)
         depth = -v.z
@@ -757,13 +761,14 @@ class LiquidPass:
         h[F_CY] = frame_host[F_CY] / sc
         h[F_W], h[F_H] = self.W, self.H
 
-    def draw(self, sw, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> bool:
-        """All passes for swarm ``sw``; leaves the liquid in ``buf`` and its spray in ``acc``.
+    def draw(self, sw, rev: int, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> bool:
+        """All passes for swarm ``sw`` (its agents walked backwards where ``rev``); leaves the liquid
+        in ``buf`` and its spray in ``acc``.
         Returns whether spray may have been drawn (the resolve then reads ``acc``)."""
         fu = self.fu.sync()
         sc = self.scale
         self.box.from_numpy(self._box0)
-        liquid_splat(sw.f3, sw.f1, sw.n, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
+        liquid_splat(sw.f3, sw.f1, sw.n, rev, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
         liquid_depth(self.zbuf, self.za, buf, self.box, sc)
         R = THICK_BLUR
         # two box passes along each axis (about a Gaussian of sigma 2.8 thickness pixels)
@@ -779,7 +784,7 @@ class LiquidPass:
         liquid_commit(self.lcol, buf, self.box, sc)
         spray = self._spray
         if spray:
-            liquid_splat(sw.f3, sw.f1, sw.n, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
+            liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
         return spray
 
     def _box_mask(self) -> np.ndarray:
