@@ -284,3 +284,40 @@ def test_the_splats_walk_nearest_first_and_the_picture_does_not_depend_on_the_wa
     assert images[0].any()
     for im in images[1:]:
         np.testing.assert_array_equal(im, images[0])
+
+
+@pytest.mark.parametrize("size", [(160, 120), (161, 97)])     # word and byte stores of the resolve
+def test_a_frame_is_the_same_after_any_other_frame(size):
+    """The resolve writes only the tiles that hold something now or did in the last frame: a
+    frame drawn after others (moved content, a new background, an empty frame, other looks)
+    equals the same frame drawn by a fresh renderer."""
+    w, h = size
+    rng = np.random.default_rng(5)
+    st = Stage()
+    s = st.swarm("p", 300, space=None)
+    s.add_points(rng.normal(0.0, 0.2, (300, 3)), color=rng.uniform(0.0, 1.0, (300, 3)), size=0.05)
+    cam = front_camera()
+
+    def scene(x, bg=None, look=None):
+        p = s.f3.to_numpy()
+        p[0, :s.n, 0] += x - p[0, :s.n, 0].mean()
+        s.f3.from_numpy(p)
+        dl = DrawList(background=bg)
+        if x is not None:
+            dl.particles(s, **(look or {}))
+        return dl
+
+    looks = [None, {"style": "liquid"}, {"blend": "additive"}]
+    seq = [(-1.2, None, None), (1.2, None, None), (1.2, (0.3, 0.2, 0.1), None), (0.0, None, looks[1]),
+           (-1.0, None, looks[2]), (-1.0, None, None), (1.0, None, None)]
+    r = Renderer(w, h)
+    st_ = RenderSettings(width=w, height=h, shader="constant", background=(0.1, 0.1, 0.15))
+    for x, bg, look in seq:
+        r.render(scene(x, bg, look), cam, st_)
+        fresh = Renderer(w, h)
+        fresh.render(scene(x, bg, look), cam, st_)
+        assert r.to_numpy().any()
+        np.testing.assert_array_equal(r.to_numpy(), fresh.to_numpy())
+    # an empty draw list after content: the background everywhere
+    r.render(DrawList(), cam, st_)
+    assert (r.to_numpy() == np.round(np.array([0.1, 0.1, 0.15]) * 255).astype(np.uint8)).all()

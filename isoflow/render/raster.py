@@ -37,6 +37,8 @@ How a frame is drawn
 * A resolve pass writes the ``uint8`` image (``(H, W, 3)`` rows top-first, for video)
   and clears the buffers for the next frame, walking the image in 16x16 tiles; the
   blend, additive, bloom, trail and AO buffers are read only in frames that used them.
+  A tile with nothing drawn is neither cleared nor written, unless it showed something
+  in the last frame (an empty 1280x720 frame: 7.3-9.9 -> 2.3-2.8 ms, three alternating runs).
   The float image (``(W, H)`` y-up, for ``canvas.set_image``) is made from it when
   :attr:`Renderer.image` is asked for.
 
@@ -70,6 +72,7 @@ F3 = ti.types.ndarray(dtype=ti.math.ivec3, ndim=1)
 U8 = ti.types.ndarray(dtype=ti.u8, ndim=3)
 U32W = ti.types.ndarray(dtype=ti.u32, ndim=2)
 F2D = ti.types.ndarray(dtype=ti.f32, ndim=2)
+TILES = ti.types.ndarray(dtype=ti.u8, ndim=1)
 
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 
@@ -684,17 +687,24 @@ def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
 @cached
 @ti.kernel
 def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
-             occ: F2D, fu: FU, extra: ti.template(), packed: ti.template(), serial: ti.template()):
+             occ: F2D, shown: TILES, fu: FU, force: ti.i32, extra: ti.template(), packed: ti.template(),
+             serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write the
     uint8 image, clear. ``extra``: whether anything but the packed buffer may hold light this frame
     (blended meshes or sprites, spray, bloom, trails, AO); without, those buffers are not read.
     ``packed`` (an image width a multiple of 4): the image is written through ``words``, the same
     memory as (H, 3 W / 4) u32, four pixels as three word stores instead of twelve byte stores
     (measured on a 1280x720 frame, kernel profiler, three alternating runs: 6.6-7.2 -> 5.4-6.5 ms;
-    the store loop alone, every pixel empty: 2.9-5.4 -> 1.6-3.1 ms)."""
+    the store loop alone, every pixel empty: 2.9-5.4 -> 1.6-3.1 ms).
+
+    Empty tiles (without ``extra``: every pixel of the packed buffer empty, found by AND-ing its
+    words, a loop without branches) need no clearing, and their image pixels are the background:
+    they are written only where ``shown`` says the tile held something in the last frame, or
+    where ``force`` (a new background colour, the first frame). ``shown`` is kept per tile."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+    bgw = bgq[0] | (bgq[1] << 8) | (bgq[2] << 16)
     W = ti.cast(fu[F_W], ti.i32)
     bloom = fu[F_BLOOM]
     decay = fu[F_TRAILS]
@@ -706,6 +716,31 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
     for t in range(ntx * nty):
         x0 = (t % ntx) * TS
         y0 = (t // ntx) * TS
+        xe = ti.min(x0 + TS, W)
+        ye = ti.min(y0 + TS, H)
+        drawn = True
+        if ti.static(not extra):
+            m = ti.u64(0xFFFFFFFFFFFFFFFF)
+            for x in range(x0, xe):
+                for y in range(y0, ye):
+                    m &= buf[x, y]
+            drawn = m != ti.u64(0xFFFFFFFFFFFFFFFF)
+        if not drawn:
+            if shown[t] != 0 or force != 0:
+                for y in range(y0, ye):
+                    if ti.static(packed):
+                        for g in range(x0 // 4, xe // 4):
+                            w = g * 3
+                            words[H - 1 - y, w] = bgw | (bgw << 24)
+                            words[H - 1 - y, w + 1] = (bgw >> 8) | (bgw << 16)
+                            words[H - 1 - y, w + 2] = (bgw >> 16) | (bgw << 8)
+                    else:
+                        for x in range(x0, xe):
+                            for k in ti.static(range(3)):
+                                out[H - 1 - y, x, k] = ti.cast((bgw >> (8 * k)) & 255, ti.u8)
+                shown[t] = ti.u8(0)
+            continue
+        shown[t] = ti.u8(1)
         for j in range(TS):
             y = y0 + j
             if y < H:
@@ -827,6 +862,10 @@ class Renderer:
         # one, else the settings' (a sketch's draws carry the Shader its settings resolved)
         self.shaders = ShaderLibrary(sketch_dir) if sketch_dir is not None else None
         self._serial_px = backend.serial(W * H)
+        # per resolve tile, whether the image shows anything but the background there (the resolve
+        # writes an empty tile only where it did); and the background colour it was written in
+        self._shown = ti.ndarray(ti.u8, (-(-W // RESOLVE_TILE) * -(-H // RESOLVE_TILE),))
+        self._shown_bg = None
         self.frames = 0
 
     # -- per frame ------------------------------------------------------------------
@@ -943,8 +982,11 @@ class Renderer:
                 self._trail.fill(0.0)
             trail = self._trail
         extra = bool(later) or spray or glow is not self._none or trail is not self._none or occ is not self._none2
-        _resolve(self._u8, self._words, self._buf, self._acc, self._alp, self._add, glow, trail, occ, fu, extra,
-                 self._packed, self._serial_px)
+        bgq = tuple(int(np.clip(c, 0.0, 1.0) * 255.0 + 0.5) for c in self._fu.host[F_BG:F_BG + 3])
+        force = int(bgq != self._shown_bg)
+        self._shown_bg = bgq
+        _resolve(self._u8, self._words, self._buf, self._acc, self._alp, self._add, glow, trail, occ, self._shown,
+                 fu, force, extra, self._packed, self._serial_px)
         self._image_stale = True
         self.frames += 1
 
@@ -1090,7 +1132,8 @@ class Renderer:
     # -- output -----------------------------------------------------------------------
     def to_numpy(self, copy: bool = True) -> np.ndarray:
         """The last frame as ``uint8 (H, W, 3)``, rows top-first (``copy=False``: the
-        renderer's own array, overwritten by the next :meth:`render`)."""
+        renderer's own array, overwritten by the next :meth:`render`; read it, do not write
+        into it: the resolve leaves tiles that stay background as they are)."""
         return self._u8.copy() if copy else self._u8
 
     def forget(self) -> None:
