@@ -303,13 +303,17 @@ def test_a_frame_is_the_same_after_any_other_frame(size):
         p[0, :s.n, 0] += x - p[0, :s.n, 0].mean()
         s.f3.from_numpy(p)
         dl = DrawList(background=bg)
-        if x is not None:
-            dl.particles(s, **(look or {}))
+        look = dict(look or {})
+        pane = look.pop("pane", None)
+        dl.particles(s, **look)
+        if pane is not None:        # a transparent quad beside the agents
+            v, f = quad(0.5, half=0.3)
+            dl.mesh(v + np.array([pane, 0.0, 0.0], np.float32), f, color=(0.2, 0.9, 0.3), mode="transparent")
         return dl
 
-    looks = [None, {"style": "liquid"}, {"blend": "additive"}]
-    seq = [(-1.2, None, None), (1.2, None, None), (1.2, (0.3, 0.2, 0.1), None), (0.0, None, looks[1]),
-           (-1.0, None, looks[2]), (-1.0, None, None), (1.0, None, None)]
+    seq = [(-1.2, None, None), (1.2, None, None), (1.2, (0.3, 0.2, 0.1), None), (0.0, None, {"style": "liquid"}),
+           (-1.0, None, {"blend": "additive"}), (1.0, None, {"blend": "alpha", "pane": -1.0}),
+           (-1.0, None, {"pane": 1.0}), (-1.0, None, None), (1.0, None, None)]
     r = Renderer(w, h)
     st_ = RenderSettings(width=w, height=h, shader="constant", background=(0.1, 0.1, 0.15))
     for x, bg, look in seq:

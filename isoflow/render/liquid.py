@@ -46,7 +46,7 @@ from ..errors import RenderError
 from ..swarm import DENSITY, MASS, ND1, ND3, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .raster import (ALPB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
-                     F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, _sprite, depth_of, pack, to_screen, to_view)
+                     F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, TILES, _sprite, depth_of, pack, to_screen, to_view)
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -69,7 +69,7 @@ L_SLOTS = 32
 @cached
 @ti.kernel
 def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, rev: ti.i32, fu: FU, lu: FU, buf: BUF, zbuf: U32, thick: U32,
-                 acc: ALPB, box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
+                 acc: ALPB, tiles: TILES, box: I1, phase: ti.i32, sc: ti.i32, serial: ti.template()):
     """phase 0: depth and thickness of the liquid agents (``fu`` the frame uniforms scaled to the
     liquid's resolution, ``sc`` full-resolution pixels per liquid pixel); phase 1: the spray as soft
     sprites (``fu`` at full resolution, ``sc`` = 1). ``rev``: walk the agents last to first
@@ -155,7 +155,7 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, rev: ti.i32, fu: FU, lu: FU, buf: 
                                     nz = ti.sqrt(1.0 - q2)
                                     d = depth - r * nz
                                     w = 1.0 - q2
-                                    _sprite(buf, acc, buf, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
+                                    _sprite(buf, acc, buf, tiles, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
                                             0.85 * w * w, vec3(dx, dy, nz))
                     if phase == 0:
                         # thickness at half resolution: the chord through the sphere, behind-opaque skipped
@@ -761,14 +761,14 @@ class LiquidPass:
         h[F_CY] = frame_host[F_CY] / sc
         h[F_W], h[F_H] = self.W, self.H
 
-    def draw(self, sw, rev: int, full_fu, lu, buf, acc, iterations: int, serial, serial_px) -> bool:
+    def draw(self, sw, rev: int, full_fu, lu, buf, acc, tiles, iterations: int, serial, serial_px) -> bool:
         """All passes for swarm ``sw`` (its agents walked backwards where ``rev``); leaves the liquid
-        in ``buf`` and its spray in ``acc``.
+        in ``buf`` and its spray in ``acc`` (the tiles it reaches marked in ``tiles``).
         Returns whether spray may have been drawn (the resolve then reads ``acc``)."""
         fu = self.fu.sync()
         sc = self.scale
         self.box.from_numpy(self._box0)
-        liquid_splat(sw.f3, sw.f1, sw.n, rev, fu, lu, buf, self.zbuf, self.thick, acc, self.box, 0, sc, serial)
+        liquid_splat(sw.f3, sw.f1, sw.n, rev, fu, lu, buf, self.zbuf, self.thick, acc, tiles, self.box, 0, sc, serial)
         liquid_depth(self.zbuf, self.za, buf, self.box, sc)
         R = THICK_BLUR
         # two box passes along each axis (about a Gaussian of sigma 2.8 thickness pixels)
@@ -784,7 +784,8 @@ class LiquidPass:
         liquid_commit(self.lcol, buf, self.box, sc)
         spray = self._spray
         if spray:
-            liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, self.box, 1, 1, serial)
+            liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, tiles, self.box, 1, 1,
+                         serial)
         return spray
 
     def _box_mask(self) -> np.ndarray:

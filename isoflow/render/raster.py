@@ -232,10 +232,21 @@ def shade_out(shade: ti.template(), p, u, du: ti.template()):
 
 
 @ti.func
-def _sprite(buf: ti.template(), acc: ti.template(), addp: ti.template(), fu: ti.template(), mode: ti.template(),
-            lighting: ti.template(), px, py, d, rgb, a, n):
+def mark_tile(tiles: ti.template(), W, px, py):
+    """Note that the blend buffers of pixel (px, py) of an image ``W`` wide hold something this frame
+    (per resolve tile: the resolve reads and clears only the tiles marked, or drawn opaque). A read
+    first: once marked, threads only share the tile's byte, they do not write it."""
+    t = (py // RESOLVE_TILE) * ((W + RESOLVE_TILE - 1) // RESOLVE_TILE) + px // RESOLVE_TILE
+    if tiles[t] == 0:
+        tiles[t] = ti.u8(1)
+
+
+@ti.func
+def _sprite(buf: ti.template(), acc: ti.template(), addp: ti.template(), tiles: ti.template(), fu: ti.template(),
+            mode: ti.template(), lighting: ti.template(), px, py, d, rgb, a, n):
     """One fragment of an alpha or additive sprite, behind-opaque fragments dropped."""
     if d < depth_of(buf, px, py) and a > 0.0:
+        mark_tile(tiles, buf.shape[0], px, py)
         if ti.static(mode == MODE_ALPHA):
             c = rgb
             if ti.static(lighting):
@@ -263,7 +274,7 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
     @cached
     @ti.kernel
     def splat(f3: ND3, f1: ND1, i1: NDI, n: ti.i32, rev: ti.i32, fu: FU, du: FU, buf: BUF, acc: ALPB,
-              addp: BUF, serial: ti.template()):
+              addp: BUF, tiles: TILES, serial: ti.template()):
         W = ti.cast(fu[F_W], ti.i32)
         H = ti.cast(fu[F_H], ti.i32)
         near, far, k = fu[F_NEAR], fu[F_FAR], fu[F_K]
@@ -308,8 +319,8 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
                                 else:
                                     # the sprite's light spread over its area: mean falloff x pi rp^2
                                     cover = ti.min(1.0, 3.14159265 * rp * rp * (1.0 - soft + soft / 3.0))
-                                    _sprite(buf, acc, addp, fu, mode, lighting, cx, cy, depth - r, rgb, alpha * cover,
-                                            vec3(0.0, 0.0, 1.0))
+                                    _sprite(buf, acc, addp, tiles, fu, mode, lighting, cx, cy, depth - r, rgb,
+                                            alpha * cover, vec3(0.0, 0.0, 1.0))
                         else:
                             inv = 1.0 / rp
                             for px in range(x0, x1 + 1):
@@ -344,8 +355,8 @@ def particle_kernel(shader: Shader, mode: int = MODE_OPAQUE):
                                             d = depth - r * nz
                                             w = 1.0 - q2
                                             f = 1.0 - soft + soft * w * w
-                                            _sprite(buf, acc, addp, fu, mode, lighting, px, py, d, rgb, alpha * f,
-                                                    vec3(dx, dy, nz))
+                                            _sprite(buf, acc, addp, tiles, fu, mode, lighting, px, py, d, rgb,
+                                                    alpha * f, vec3(dx, dy, nz))
 
     shader.kernels[key] = splat
     return splat
@@ -393,8 +404,8 @@ def _top_left(a, b):
 
 
 @ti.func
-def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), va, vb, vc, color, transparent,
-                alpha, W, H):
+def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), tiles: ti.template(), va, vb, vc,
+                color, transparent, alpha, W, H):
     s0, s1, s2 = to_screen(fu, va), to_screen(fu, vb), to_screen(fu, vc)
     area = _edge(s0, s1, s2.x, s2.y)
     if area < 0.0:
@@ -422,6 +433,7 @@ def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), va, v
                         d = 1.0 / (b0 / s0.z + b1 / s1.z + b2 / s2.z)
                     if transparent:
                         if d < depth_of(buf, px, py):
+                            mark_tile(tiles, buf.shape[0], px, py)
                             ti.atomic_add(acc[px, py, 0], color.x * alpha)
                             ti.atomic_add(acc[px, py, 1], color.y * alpha)
                             ti.atomic_add(acc[px, py, 2], color.z * alpha)
@@ -433,8 +445,8 @@ def _raster_tri(fu: ti.template(), buf: ti.template(), acc: ti.template(), va, v
 
 @cached
 @ti.kernel
-def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc: ACCB, transparent: ti.i32,
-                serial: ti.template()):
+def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc: ACCB, tiles: TILES,
+                transparent: ti.i32, serial: ti.template()):
     """Flat-lit, two-sided triangles, clipped against the near plane; opaque or blended."""
     W = ti.cast(fu[F_W], ti.i32)
     H = ti.cast(fu[F_H], ti.i32)
@@ -480,7 +492,7 @@ def mesh_kernel(verts: V3, faces: F3, nf: ti.i32, fu: FU, mu: FU, buf: BUF, acc:
                 for t in range(m - 2):
                     p1 = vec3(poly[t + 1, 0], poly[t + 1, 1], poly[t + 1, 2])
                     p2 = vec3(poly[t + 2, 0], poly[t + 2, 1], poly[t + 2, 2])
-                    _raster_tri(fu, buf, acc, p0, p1, p2, color, transparent, alpha, W, H)
+                    _raster_tri(fu, buf, acc, tiles, p0, p1, p2, color, transparent, alpha, W, H)
 
 
 # -- lines -----------------------------------------------------------------------------
@@ -684,11 +696,42 @@ def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
     return q[0] | (q[1] << 8) | (q[2] << 16)
 
 
+@ti.func
+def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), acc: ti.template(),
+                  alp: ti.template(), addp: ti.template(), glow: ti.template(), trail: ti.template(),
+                  occ: ti.template(), extra: ti.template(), packed: ti.template(), x0, y0, W, H, bg, bgq, bloom,
+                  decay, ao):
+    """The resolve of the tile at (x0, y0) (see :func:`_resolve`)."""
+    for j in range(RESOLVE_TILE):
+        y = y0 + j
+        if y < H:
+            if ti.static(packed):
+                for g in range(RESOLVE_TILE // 4):
+                    xg = x0 + 4 * g
+                    if xg < W:      # W is a multiple of 4: a group is all in or all out
+                        c = ti.Vector.zero(ti.u32, 4)
+                        for i in ti.static(range(4)):
+                            c[i] = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, xg + i, y, bg,
+                                               bgq, bloom, decay, ao)
+                        w = xg // 4 * 3
+                        words[H - 1 - y, w] = c[0] | (c[1] << 24)
+                        words[H - 1 - y, w + 1] = (c[1] >> 8) | (c[2] << 16)
+                        words[H - 1 - y, w + 2] = (c[2] >> 16) | (c[3] << 8)
+            else:
+                for i in range(RESOLVE_TILE):
+                    x = x0 + i
+                    if x < W:
+                        q = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, x, y, bg, bgq, bloom,
+                                        decay, ao)
+                        for k in ti.static(range(3)):
+                            out[H - 1 - y, x, k] = ti.cast((q >> (8 * k)) & 255, ti.u8)
+
+
 @cached
 @ti.kernel
 def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
-             occ: F2D, shown: TILES, fu: FU, force: ti.i32, extra: ti.template(), packed: ti.template(),
-             serial: ti.template()):
+             occ: F2D, shown: TILES, blend: TILES, fu: FU, force: ti.i32, extra: ti.template(),
+             packed: ti.template(), serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write the
     uint8 image, clear. ``extra``: whether anything but the packed buffer may hold light this frame
     (blended meshes or sprites, spray, bloom, trails, AO); without, those buffers are not read.
@@ -697,10 +740,12 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
     (measured on a 1280x720 frame, kernel profiler, three alternating runs: 6.6-7.2 -> 5.4-6.5 ms;
     the store loop alone, every pixel empty: 2.9-5.4 -> 1.6-3.1 ms).
 
-    Empty tiles (without ``extra``: every pixel of the packed buffer empty, found by AND-ing its
-    words, a loop without branches) need no clearing, and their image pixels are the background:
-    they are written only where ``shown`` says the tile held something in the last frame, or
-    where ``force`` (a new background colour, the first frame). ``shown`` is kept per tile."""
+    Empty tiles (every pixel of the packed buffer empty, found by AND-ing its words, a loop
+    without branches; no blended fragment, ``blend``, see :func:`mark_tile`; no bloom or trails
+    this frame, which reach everywhere) need no clearing, and their image pixels are the
+    background: they are written only where ``shown`` says the tile held something in the last
+    frame, or where ``force`` (a new background colour, the first frame). ``shown`` is kept
+    per tile; ``blend`` is cleared for the next frame."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
@@ -718,13 +763,16 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
         y0 = (t // ntx) * TS
         xe = ti.min(x0 + TS, W)
         ye = ti.min(y0 + TS, H)
-        drawn = True
-        if ti.static(not extra):
-            m = ti.u64(0xFFFFFFFFFFFFFFFF)
-            for x in range(x0, xe):
-                for y in range(y0, ye):
-                    m &= buf[x, y]
-            drawn = m != ti.u64(0xFFFFFFFFFFFFFFFF)
+        m = ti.u64(0xFFFFFFFFFFFFFFFF)
+        for x in range(x0, xe):
+            for y in range(y0, ye):
+                m &= buf[x, y]
+        drawn = m != ti.u64(0xFFFFFFFFFFFFFFFF)
+        here = False        # blended fragments in this tile
+        if ti.static(extra):
+            here = blend[t] != 0
+            drawn = drawn or here or bloom > 0.0 or decay > 0.0
+            blend[t] = ti.u8(0)
         if not drawn:
             if shown[t] != 0 or force != 0:
                 for y in range(y0, ye):
@@ -741,29 +789,16 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
                 shown[t] = ti.u8(0)
             continue
         shown[t] = ti.u8(1)
-        for j in range(TS):
-            y = y0 + j
-            if y < H:
-                if ti.static(packed):
-                    for g in range(TS // 4):
-                        xg = x0 + 4 * g
-                        if xg < W:      # W is a multiple of 4: a group is all in or all out
-                            c = ti.Vector.zero(ti.u32, 4)
-                            for i in ti.static(range(4)):
-                                c[i] = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, xg + i, y, bg,
-                                                   bgq, bloom, decay, ao)
-                            w = xg // 4 * 3
-                            words[H - 1 - y, w] = c[0] | (c[1] << 24)
-                            words[H - 1 - y, w + 1] = (c[1] >> 8) | (c[2] << 16)
-                            words[H - 1 - y, w + 2] = (c[2] >> 16) | (c[3] << 8)
-                else:
-                    for i in range(TS):
-                        x = x0 + i
-                        if x < W:
-                            q = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, x, y, bg, bgq, bloom,
-                                            decay, ao)
-                            for k in ti.static(range(3)):
-                                out[H - 1 - y, x, k] = ti.cast((q >> (8 * k)) & 255, ti.u8)
+        if ti.static(extra):
+            if here or bloom > 0.0 or decay > 0.0 or ao > 0.0:
+                _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, True, packed, x0, y0, W, H, bg, bgq,
+                              bloom, decay, ao)
+            else:   # nothing blended here: the other buffers hold nothing in this tile
+                _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg,
+                              bgq, bloom, decay, ao)
+        else:
+            _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg, bgq,
+                          bloom, decay, ao)
 
 
 @cached
@@ -865,6 +900,8 @@ class Renderer:
         # per resolve tile, whether the image shows anything but the background there (the resolve
         # writes an empty tile only where it did); and the background colour it was written in
         self._shown = ti.ndarray(ti.u8, (-(-W // RESOLVE_TILE) * -(-H // RESOLVE_TILE),))
+        self._blend = ti.ndarray(ti.u8, self._shown.shape)    # blended fragments in the tile (mark_tile)
+        self._blend.fill(0)
         self._shown_bg = None
         self.frames = 0
 
@@ -986,7 +1023,7 @@ class Renderer:
         force = int(bgq != self._shown_bg)
         self._shown_bg = bgq
         _resolve(self._u8, self._words, self._buf, self._acc, self._alp, self._add, glow, trail, occ, self._shown,
-                 fu, force, extra, self._packed, self._serial_px)
+                 self._blend, fu, force, extra, self._packed, self._serial_px)
         self._image_stale = True
         self.frames += 1
 
@@ -1020,7 +1057,7 @@ class Renderer:
         kern = particle_kernel(sh, mode)
         try:
             kern(sw.f3, sw.f1, sw.i1, sw.n, self._rev, fu, slot.uni.sync(), self._buf, self._alp, self._add,
-                 backend.serial(sw.n, heavy=True))
+                 self._blend, backend.serial(sw.n, heavy=True))
         except ti.TaichiCompilationError as e:
             raise RenderError(f"shader {sh.name!r} ({sh.path}) does not compile: {e}") from None
 
@@ -1051,7 +1088,8 @@ class Renderer:
             slot.uni = Uniforms(L_SLOTS)
         rest = fluid_rest_density(sw)
         self._liquid.uniforms(slot.uni, settings, item, self._agent_radius(sw, settings, item, rest), rest)
-        return self._liquid.draw(sw, self._rev, fu, slot.uni.sync(), self._buf, self._alp, settings.liquid_iterations,
+        return self._liquid.draw(sw, self._rev, fu, slot.uni.sync(), self._buf, self._alp, self._blend,
+                                 settings.liquid_iterations,
                                  backend.serial(sw.n, heavy=True), self._serial_px)
 
     def _surface(self, k: int, item: Particles, settings: RenderSettings, fu) -> None:
@@ -1102,7 +1140,7 @@ class Renderer:
             return
         slot.uni.set(M_COLOR, item.color)
         slot.uni.set(M_ALPHA, item.alpha)
-        mesh_kernel(v, f, nf, fu, slot.uni.sync(), self._buf, self._acc, transparent,
+        mesh_kernel(v, f, nf, fu, slot.uni.sync(), self._buf, self._acc, self._blend, transparent,
                     backend.serial(nf, heavy=True))
 
     def _wireframe(self, k: int, item: Mesh, fu) -> None:
