@@ -91,6 +91,28 @@ def test_trails_decay_by_exactly_the_factor():
     assert (draw(r, [], s) == round(0.1 * 255)).all()              # off: no trails
 
 
+def test_a_trail_ends_when_its_weight_falls_below_trail_end():
+    """Below TRAIL_END a trail is gone: weight 0, the background exactly (and its tiles are left alone)."""
+    from isoflow.render.raster import TRAIL_END
+    r = Renderer(W, H)
+    d = 0.5
+    s = settings(trails=d, background=(0.1, 0.1, 0.1))
+    a = swarm([(0.0, 0.0, 0.0)], (1.0, 0.5, 0.25), size=0.4)
+    draw(r, [(a, {})], s)
+    y, x = H // 2, W // 2
+    w = np.float32(1.0)
+    while w * np.float32(d) >= TRAIL_END:
+        draw(r, [], s)
+        w = np.float32(w * np.float32(d))
+        assert r.trail_weight()[y, x] == w
+    img = draw(r, [], s)
+    assert (r.trail_weight() == 0.0).all()
+    assert (img == round(0.1 * 255)).all()
+    assert (draw(r, [], s) == round(0.1 * 255)).all()
+    again = draw(r, [(a, {})], s)                                   # a new trail starts where one ended
+    assert tuple(again[y, x]) == (255, 128, 64)
+
+
 def test_bloom_spreads_additive_light():
     r = Renderer(W, H)
     a = swarm([(0.0, 0.0, 0.0)], (0.8, 0.8, 0.2), size=0.2)

@@ -72,6 +72,7 @@ F3 = ti.types.ndarray(dtype=ti.math.ivec3, ndim=1)
 U8 = ti.types.ndarray(dtype=ti.u8, ndim=3)
 U32W = ti.types.ndarray(dtype=ti.u32, ndim=2)
 F2D = ti.types.ndarray(dtype=ti.f32, ndim=2)
+F1D = ti.types.ndarray(dtype=ti.f32, ndim=1)
 TILES = ti.types.ndarray(dtype=ti.u8, ndim=1)
 
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -629,15 +630,19 @@ def _glow_at(glow: ti.template(), x, y):
 #: the resolve walks the image in square tiles of this many pixels a side, so that both the
 #: column-major frame buffer and the row-major uint8 image are touched a cache line at a time
 RESOLVE_TILE = 16
+#: a trail whose weight falls below this is gone (weight 0): it then differs from the background by
+#: under a quarter of an 8-bit level, and the resolve can leave its tile alone
+TRAIL_END = 1.0 / 1024.0
 
 
 @ti.func
 def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
                 addp: ti.template(), glow: ti.template(), trail: ti.template(), occ: ti.template(),
                 extra: ti.template(), x, y, bg, bgq, bloom, decay, ao):
-    """Pixel (x, y)'s final colour (8 bits a channel, red lowest) from every buffer of the frame;
-    clears them for the next."""
+    """Pixel (x, y)'s final colour (8 bits a channel, red lowest) from every buffer of the frame,
+    and its trail's weight (0 without trails); clears them for the next."""
     v = buf[x, y]
+    tw = 0.0
     q = bgq
     fg = False
     if v != ti.u64(0xFFFFFFFFFFFFFFFF):
@@ -685,15 +690,19 @@ def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
                     for k in ti.static(range(3)):
                         trail[x, y, k] = c[k]
                     trail[x, y, 3] = 1.0
+                    tw = 1.0
                 else:
                     w = trail[x, y, 3] * decay
+                    if w < TRAIL_END:
+                        w = 0.0
                     trail[x, y, 3] = w
+                    tw = w
                     c = bg + (vec3(trail[x, y, 0], trail[x, y, 1], trail[x, y, 2]) - bg) * w
             q = ti.cast(ti.math.clamp(c, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
             for k in ti.static(range(ACC_CHANNELS)):
                 acc[x, y, k] = 0.0
     buf[x, y] = ti.u64(0xFFFFFFFFFFFFFFFF)
-    return q[0] | (q[1] << 8) | (q[2] << 16)
+    return q[0] | (q[1] << 8) | (q[2] << 16), tw
 
 
 @ti.func
@@ -701,7 +710,8 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
                   alp: ti.template(), addp: ti.template(), glow: ti.template(), trail: ti.template(),
                   occ: ti.template(), extra: ti.template(), packed: ti.template(), x0, y0, W, H, bg, bgq, bloom,
                   decay, ao):
-    """The resolve of the tile at (x0, y0) (see :func:`_resolve`)."""
+    """The resolve of the tile at (x0, y0) (see :func:`_resolve`); returns the largest trail weight left in it."""
+    tmax = 0.0
     for j in range(RESOLVE_TILE):
         y = y0 + j
         if y < H:
@@ -711,8 +721,10 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
                     if xg < W:      # W is a multiple of 4: a group is all in or all out
                         c = ti.Vector.zero(ti.u32, 4)
                         for i in ti.static(range(4)):
-                            c[i] = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, xg + i, y, bg,
-                                               bgq, bloom, decay, ao)
+                            q, tw = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, xg + i, y, bg,
+                                                bgq, bloom, decay, ao)
+                            c[i] = q
+                            tmax = ti.max(tmax, tw)
                         w = xg // 4 * 3
                         words[H - 1 - y, w] = c[0] | (c[1] << 24)
                         words[H - 1 - y, w + 1] = (c[1] >> 8) | (c[2] << 16)
@@ -721,16 +733,18 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
                 for i in range(RESOLVE_TILE):
                     x = x0 + i
                     if x < W:
-                        q = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, x, y, bg, bgq, bloom,
-                                        decay, ao)
+                        q, tw = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, x, y, bg, bgq, bloom,
+                                            decay, ao)
+                        tmax = ti.max(tmax, tw)
                         for k in ti.static(range(3)):
                             out[H - 1 - y, x, k] = ti.cast((q >> (8 * k)) & 255, ti.u8)
+    return tmax
 
 
 @cached
 @ti.kernel
 def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
-             occ: F2D, shown: TILES, blend: TILES, fu: FU, force: ti.i32, extra: ti.template(),
+             occ: F2D, shown: TILES, blend: TILES, tiletrail: F1D, fu: FU, force: ti.i32, extra: ti.template(),
              packed: ti.template(), serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write the
     uint8 image, clear. ``extra``: whether anything but the packed buffer may hold light this frame
@@ -741,11 +755,12 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
     the store loop alone, every pixel empty: 2.9-5.4 -> 1.6-3.1 ms).
 
     Empty tiles (every pixel of the packed buffer empty, found by AND-ing its words, a loop
-    without branches; no blended fragment, ``blend``, see :func:`mark_tile`; no bloom or trails
-    this frame, which reach everywhere) need no clearing, and their image pixels are the
-    background: they are written only where ``shown`` says the tile held something in the last
-    frame, or where ``force`` (a new background colour, the first frame). ``shown`` is kept
-    per tile; ``blend`` is cleared for the next frame."""
+    without branches; no blended fragment, ``blend``, see :func:`mark_tile`; no trail left,
+    ``tiletrail``, the largest trail weight in the tile; no bloom this frame, which reaches
+    everywhere) need no clearing, and their image pixels are the background: they are written
+    only where ``shown`` says the tile held something in the last frame, or where ``force`` (a
+    new background colour, the first frame). ``shown`` and ``tiletrail`` are kept per tile;
+    ``blend`` is cleared for the next frame."""
     H = ti.cast(fu[F_H], ti.i32)
     bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
@@ -771,7 +786,7 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
         here = False        # blended fragments in this tile
         if ti.static(extra):
             here = blend[t] != 0
-            drawn = drawn or here or bloom > 0.0 or decay > 0.0
+            drawn = drawn or here or bloom > 0.0 or (decay > 0.0 and tiletrail[t] > 0.0)
             blend[t] = ti.u8(0)
         if not drawn:
             if shown[t] != 0 or force != 0:
@@ -791,8 +806,10 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
         shown[t] = ti.u8(1)
         if ti.static(extra):
             if here or bloom > 0.0 or decay > 0.0 or ao > 0.0:
-                _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, True, packed, x0, y0, W, H, bg, bgq,
-                              bloom, decay, ao)
+                tmax = _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, True, packed, x0, y0, W, H,
+                                     bg, bgq, bloom, decay, ao)
+                if decay > 0.0:
+                    tiletrail[t] = tmax
             else:   # nothing blended here: the other buffers hold nothing in this tile
                 _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg,
                               bgq, bloom, decay, ao)
@@ -902,6 +919,8 @@ class Renderer:
         self._shown = ti.ndarray(ti.u8, (-(-W // RESOLVE_TILE) * -(-H // RESOLVE_TILE),))
         self._blend = ti.ndarray(ti.u8, self._shown.shape)    # blended fragments in the tile (mark_tile)
         self._blend.fill(0)
+        self._tiletrail = None
+        self._none1 = ti.ndarray(ti.f32, (1,))
         self._shown_bg = None
         self.frames = 0
 
@@ -1017,13 +1036,16 @@ class Renderer:
             if self._trail is None:
                 self._trail = ti.ndarray(ti.f32, (self.width, self.height, 4))
                 self._trail.fill(0.0)
+                self._tiletrail = ti.ndarray(ti.f32, self._shown.shape)    # the largest weight per tile
+                self._tiletrail.fill(0.0)
             trail = self._trail
         extra = bool(later) or spray or glow is not self._none or trail is not self._none or occ is not self._none2
         bgq = tuple(int(np.clip(c, 0.0, 1.0) * 255.0 + 0.5) for c in self._fu.host[F_BG:F_BG + 3])
         force = int(bgq != self._shown_bg)
         self._shown_bg = bgq
         _resolve(self._u8, self._words, self._buf, self._acc, self._alp, self._add, glow, trail, occ, self._shown,
-                 self._blend, fu, force, extra, self._packed, self._serial_px)
+                 self._blend, self._tiletrail if self._trail is not None else self._none1, fu, force, extra,
+                 self._packed, self._serial_px)
         self._image_stale = True
         self.frames += 1
 
