@@ -123,6 +123,22 @@ def test_bloom_spreads_additive_light():
     assert (glow >= plain).all()
 
 
+def test_bloom_is_worked_out_only_where_its_light_reaches_and_the_same_as_everywhere():
+    """The bloom's passes and the resolve keep to the box of the additive light grown by the blur:
+    a frame after others (light elsewhere, at an edge, in a corner, none) equals the frame drawn
+    by a fresh renderer, and the glow still reaches beyond the sprites."""
+    s = settings(blend="additive", bloom=2.0, bloom_radius=12, background=(0.05, 0.05, 0.1))
+    r = Renderer(W, H)
+    for x, y in [(-1.5, 1.0), (1.6, -1.0), (2.05, 1.5), (0.0, 0.0), (-2.1, -1.55), (None, None), (0.3, 0.2)]:
+        items = [] if x is None else [(swarm([(x, y, 0.0), (x + 0.3, y, 0.0)], (0.9, 0.6, 0.2), size=0.15), {})]
+        img = draw(r, items, s)
+        fresh = draw(Renderer(W, H), items, s)
+        np.testing.assert_array_equal(img, fresh)
+        if items:
+            plain = draw(Renderer(W, H), items, settings(blend="additive", background=(0.05, 0.05, 0.1)))
+            assert (img != plain).any(axis=2).sum() > (plain != plain[0, 0]).any(axis=2).sum()
+
+
 @pytest.mark.parametrize("axis", [0, 1])
 def test_the_bloom_blur_is_a_normalised_gaussian_and_the_same_every_run(axis):
     """One pass of the bloom's separable blur against numpy: weights exp(-j^2 / 2 sigma^2),
@@ -144,9 +160,11 @@ def test_the_bloom_blur_is_a_normalised_gaussian_and_the_same_every_run(axis):
     n = base.shape[axis]
     want = sum(wj * np.take(base.astype(np.float64), np.clip(np.arange(n) + j, 0, n - 1), axis=axis)
                for j, wj in zip(range(-R, R + 1), w))
+    gbox = ti.ndarray(ti.i32, (8,))          # the light and its glow anywhere in the image
+    gbox.from_numpy(np.array([0, 0, 79, 59] * 2, np.int32))
     runs = []
     for _ in range(20):
-        rr._bloom_pass(src, dst, fu.sync(), axis)
+        rr._bloom_pass(src, dst, fu.sync(), gbox, axis)
         runs.append(dst.to_numpy())
     np.testing.assert_allclose(runs[0], want, atol=1e-5)
     assert all(np.array_equal(r, runs[0]) for r in runs)

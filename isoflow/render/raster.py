@@ -73,9 +73,17 @@ U8 = ti.types.ndarray(dtype=ti.u8, ndim=3)
 U32W = ti.types.ndarray(dtype=ti.u32, ndim=2)
 F2D = ti.types.ndarray(dtype=ti.f32, ndim=2)
 F1D = ti.types.ndarray(dtype=ti.f32, ndim=1)
+I1D = ti.types.ndarray(dtype=ti.i32, ndim=1)
 TILES = ti.types.ndarray(dtype=ti.u8, ndim=1)
 
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+#: the resolve walks the image in square tiles of this many pixels a side, so that both the
+#: column-major frame buffer and the row-major uint8 image are touched a cache line at a time
+RESOLVE_TILE = 16
+#: a trail whose weight falls below this is gone (weight 0): it then differs from the background by
+#: under a quarter of an 8-bit level, and the resolve can leave its tile alone
+TRAIL_END = 1.0 / 1024.0
 
 
 def front_to_back(view: np.ndarray) -> int:
@@ -564,50 +572,109 @@ def _clear(buf: BUF, acc: ACCB):
             acc[x, y, k] = 0.0
 
 
+#: the bloom's box (``Renderer._gbox``): [0:4] the half-resolution pixels of the tiles blended
+#: fragments marked (all additive light lies in them), [4:8] those grown by the blur's radius (all
+#: the glow lies in them: the truncated Gaussian is exactly 0 beyond); x0, y0, x1, y1 inclusive
+GLOW_MARGIN = RESOLVE_TILE // 2 + 1     # half-resolution pixels beyond [4:8] the resolve may read
+
+
+@ti.func
+def _bloom_radius(fu: ti.template()):
+    return ti.max(1, ti.cast(fu[F_BLOOM_R] * 0.5 + 0.5, ti.i32))
+
+
 @cached
 @ti.kernel
-def _bloom_down(addp: BUF, dst: ACCB):
-    """The additive light averaged over 2x2 pixels: bloom is blurred at half resolution."""
+def _bloom_box(blend: TILES, gbox: I1D, fu: FU, GW: ti.i32, GH: ti.i32):
+    """The bloom's box (:data:`GLOW_MARGIN`) from the tiles marked by blended fragments."""
+    for _ in range(1):
+        gbox[0], gbox[1], gbox[2], gbox[3] = 1 << 30, 1 << 30, -1, -1
+    W = ti.cast(fu[F_W], ti.i32)
+    ntx = (W + RESOLVE_TILE - 1) // RESOLVE_TILE
+    h = RESOLVE_TILE // 2
+    for t in range(blend.shape[0]):
+        if blend[t] != 0:
+            tx, ty = t % ntx, t // ntx
+            ti.atomic_min(gbox[0], tx * h)
+            ti.atomic_min(gbox[1], ty * h)
+            ti.atomic_max(gbox[2], ti.min(tx * h + h - 1, GW - 1))
+            ti.atomic_max(gbox[3], ti.min(ty * h + h - 1, GH - 1))
+    R = _bloom_radius(fu)
+    for _ in range(1):
+        gbox[4], gbox[5] = ti.max(gbox[0] - R, 0), ti.max(gbox[1] - R, 0)
+        gbox[6], gbox[7] = ti.min(gbox[2] + R, GW - 1), ti.min(gbox[3] + R, GH - 1)
+
+
+@cached
+@ti.kernel
+def _bloom_down(addp: BUF, dst: ACCB, gbox: I1D):
+    """The additive light averaged over 2x2 pixels: bloom is blurred at half resolution (in the
+    box of the marked tiles: there is no additive light elsewhere)."""
     W, H = addp.shape[0], addp.shape[1]
-    for x, y in ti.ndrange(dst.shape[0], dst.shape[1]):
-        c = vec3(0.0)
-        for i, j in ti.static(ti.ndrange(2, 2)):
-            c += add_unpack(addp[ti.min(2 * x + i, W - 1), ti.min(2 * y + j, H - 1)])
-        for k in ti.static(range(3)):
-            dst[x, y, k] = 0.25 * c[k]
+    for x in range(gbox[0], gbox[2] + 1):
+        for y in range(gbox[1], gbox[3] + 1):
+            c = vec3(0.0)
+            for i, j in ti.static(ti.ndrange(2, 2)):
+                c += add_unpack(addp[ti.min(2 * x + i, W - 1), ti.min(2 * y + j, H - 1)])
+            for k in ti.static(range(3)):
+                dst[x, y, k] = 0.25 * c[k]
 
 
 @cached
 @ti.kernel
-def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, axis: ti.template()):
+def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, gbox: I1D, axis: ti.template()):
     """One separable Gaussian pass along ``axis`` over the half-resolution light. Each pixel sums
     its own weights, in names of its own: they were summed before the pixel loop in a top-level
     loop, which Taichi runs in parallel, and the pixel loop reassigned the same kernel-scope
     running products, so threads raced on them (the glow came out ~40% too dim and differed
-    from run to run). The kernel-scope values left are only read in the loop."""
+    from run to run). The kernel-scope values left are only read in the loop.
+
+    Only where the light can reach (``gbox``, :data:`GLOW_MARGIN`): the x pass over the marked
+    box widened by the radius, reading the marked box (0 outside); the y pass over the grown box
+    and a margin, reading what the x pass wrote (0 outside), so the glow the resolve reads is
+    exact there and 0 in the margin. The same values as the pass over the whole image."""
     W, H = src.shape[0], src.shape[1]
-    R = ti.max(1, ti.cast(fu[F_BLOOM_R] * 0.5 + 0.5, ti.i32))
+    R = _bloom_radius(fu)
     sigma = ti.max(0.5 * R, 0.5)
     q = ti.exp(-1.0 / (2.0 * sigma * sigma))
-    for x, y in ti.ndrange(W, H):
-        c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
-        norm = 1.0
-        g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
-        for j in range(1, R + 1):
-            g *= step
-            step *= q * q
-            norm += 2.0 * g
-            if ti.static(axis == 0):
-                xa, xb = ti.max(x - j, 0), ti.min(x + j, W - 1)
-                c += g * (vec3(src[xa, y, 0], src[xa, y, 1], src[xa, y, 2]) +
-                          vec3(src[xb, y, 0], src[xb, y, 1], src[xb, y, 2]))
-            else:
-                ya, yb = ti.max(y - j, 0), ti.min(y + j, H - 1)
-                c += g * (vec3(src[x, ya, 0], src[x, ya, 1], src[x, ya, 2]) +
-                          vec3(src[x, yb, 0], src[x, yb, 1], src[x, yb, 2]))
-        c /= norm
-        for k in ti.static(range(3)):
-            dst[x, y, k] = c[k]
+    m, ey = 0, 0        # the y pass: a margin around its box, and rows R beyond the marked ones
+    if ti.static(axis == 1):
+        m = GLOW_MARGIN
+        ey = R + GLOW_MARGIN
+    xr0, xr1 = gbox[0], gbox[2]          # the columns and rows the source holds light in
+    yr0, yr1 = gbox[1], gbox[3]
+    if ti.static(axis == 1):
+        xr0, xr1 = gbox[4], gbox[6]
+    for x in range(ti.max(gbox[4] - m, 0), ti.min(gbox[6] + m + 1, W)):
+        for y in range(ti.max(gbox[1] - ey, 0), ti.min(gbox[3] + ey + 1, H)):
+            c = vec3(0.0)
+            if xr0 <= x <= xr1 and yr0 <= y <= yr1:
+                c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
+            norm = 1.0
+            g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
+            for j in range(1, R + 1):
+                g *= step
+                step *= q * q
+                norm += 2.0 * g
+                va, vb = vec3(0.0), vec3(0.0)
+                if ti.static(axis == 0):
+                    if yr0 <= y <= yr1:
+                        xa, xb = ti.max(x - j, 0), ti.min(x + j, W - 1)
+                        if xr0 <= xa <= xr1:
+                            va = vec3(src[xa, y, 0], src[xa, y, 1], src[xa, y, 2])
+                        if xr0 <= xb <= xr1:
+                            vb = vec3(src[xb, y, 0], src[xb, y, 1], src[xb, y, 2])
+                else:
+                    if xr0 <= x <= xr1:
+                        ya, yb = ti.max(y - j, 0), ti.min(y + j, H - 1)
+                        if yr0 <= ya <= yr1:
+                            va = vec3(src[x, ya, 0], src[x, ya, 1], src[x, ya, 2])
+                        if yr0 <= yb <= yr1:
+                            vb = vec3(src[x, yb, 0], src[x, yb, 1], src[x, yb, 2])
+                c += g * (va + vb)
+            c /= norm
+            for k in ti.static(range(3)):
+                dst[x, y, k] = c[k]
 
 
 @ti.func
@@ -627,12 +694,6 @@ def _glow_at(glow: ti.template(), x, y):
     return c
 
 
-#: the resolve walks the image in square tiles of this many pixels a side, so that both the
-#: column-major frame buffer and the row-major uint8 image are touched a cache line at a time
-RESOLVE_TILE = 16
-#: a trail whose weight falls below this is gone (weight 0): it then differs from the background by
-#: under a quarter of an 8-bit level, and the resolve can leave its tile alone
-TRAIL_END = 1.0 / 1024.0
 
 
 @ti.func
@@ -744,8 +805,8 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
 @cached
 @ti.kernel
 def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, glow: ACCB, trail: ACCB,
-             occ: F2D, shown: TILES, blend: TILES, tiletrail: F1D, fu: FU, force: ti.i32, extra: ti.template(),
-             packed: ti.template(), serial: ti.template()):
+             occ: F2D, shown: TILES, blend: TILES, tiletrail: F1D, gbox: I1D, fu: FU, force: ti.i32,
+             extra: ti.template(), packed: ti.template(), serial: ti.template()):
     """Ambient occlusion, background, transparent blend, additive light and bloom, trails; write the
     uint8 image, clear. ``extra``: whether anything but the packed buffer may hold light this frame
     (blended meshes or sprites, spray, bloom, trails, AO); without, those buffers are not read.
@@ -756,8 +817,8 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
 
     Empty tiles (every pixel of the packed buffer empty, found by AND-ing its words, a loop
     without branches; no blended fragment, ``blend``, see :func:`mark_tile`; no trail left,
-    ``tiletrail``, the largest trail weight in the tile; no bloom this frame, which reaches
-    everywhere) need no clearing, and their image pixels are the background: they are written
+    ``tiletrail``, the largest trail weight in the tile; no glow, outside the bloom's box
+    ``gbox``) need no clearing, and their image pixels are the background: they are written
     only where ``shown`` says the tile held something in the last frame, or where ``force`` (a
     new background colour, the first frame). ``shown`` and ``tiletrail`` are kept per tile;
     ``blend`` is cleared for the next frame."""
@@ -784,9 +845,13 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
                 m &= buf[x, y]
         drawn = m != ti.u64(0xFFFFFFFFFFFFFFFF)
         here = False        # blended fragments in this tile
+        glows = 0.0         # the bloom's strength in this tile (0 where its glow is 0)
         if ti.static(extra):
             here = blend[t] != 0
-            drawn = drawn or here or bloom > 0.0 or (decay > 0.0 and tiletrail[t] > 0.0)
+            if bloom > 0.0 and x0 <= 2 * gbox[6] + 1 and xe - 1 >= 2 * gbox[4] and y0 <= 2 * gbox[7] + 1 and \
+                    ye - 1 >= 2 * gbox[5]:
+                glows = bloom
+            drawn = drawn or here or glows > 0.0 or (decay > 0.0 and tiletrail[t] > 0.0)
             blend[t] = ti.u8(0)
         if not drawn:
             if shown[t] != 0 or force != 0:
@@ -805,9 +870,9 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
             continue
         shown[t] = ti.u8(1)
         if ti.static(extra):
-            if here or bloom > 0.0 or decay > 0.0 or ao > 0.0:
+            if here or glows > 0.0 or decay > 0.0 or ao > 0.0:
                 tmax = _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, True, packed, x0, y0, W, H,
-                                     bg, bgq, bloom, decay, ao)
+                                     bg, bgq, glows, decay, ao)
                 if decay > 0.0:
                     tiletrail[t] = tmax
             else:   # nothing blended here: the other buffers hold nothing in this tile
@@ -921,6 +986,7 @@ class Renderer:
         self._blend.fill(0)
         self._tiletrail = None
         self._none1 = ti.ndarray(ti.f32, (1,))
+        self._gbox = ti.ndarray(ti.i32, (8,))      # the bloom's box (GLOW_MARGIN)
         self._shown_bg = None
         self.frames = 0
 
@@ -1026,9 +1092,10 @@ class Renderer:
             if self._glow is None:
                 half = ((self.width + 1) // 2, (self.height + 1) // 2, 3)
                 self._glow = (ti.ndarray(ti.f32, half), ti.ndarray(ti.f32, half))
-            _bloom_down(self._add, self._glow[0])
-            _bloom_pass(self._glow[0], self._glow[1], fu, 0)
-            _bloom_pass(self._glow[1], self._glow[0], fu, 1)
+            _bloom_box(self._blend, self._gbox, fu, self._glow[0].shape[0], self._glow[0].shape[1])
+            _bloom_down(self._add, self._glow[0], self._gbox)
+            _bloom_pass(self._glow[0], self._glow[1], fu, self._gbox, 0)
+            _bloom_pass(self._glow[1], self._glow[0], fu, self._gbox, 1)
             glow = self._glow[0]
             self._fu.set(F_BLOOM, settings.bloom)
         fu = self._fu.sync()
@@ -1044,8 +1111,8 @@ class Renderer:
         force = int(bgq != self._shown_bg)
         self._shown_bg = bgq
         _resolve(self._u8, self._words, self._buf, self._acc, self._alp, self._add, glow, trail, occ, self._shown,
-                 self._blend, self._tiletrail if self._trail is not None else self._none1, fu, force, extra,
-                 self._packed, self._serial_px)
+                 self._blend, self._tiletrail if self._trail is not None else self._none1, self._gbox, fu, force,
+                 extra, self._packed, self._serial_px)
         self._image_stale = True
         self.frames += 1
 
