@@ -17,7 +17,8 @@ Parts (``--only``):
 * ``boundary`` cost of a step with each boundary method relative to no boundary (medians of
                ``--repeat`` rounds);
 * ``scaling``  ms per step from 10k to 200k agents;
-* ``render``   frames per second at 1280x720 for 10k and 100k particles;
+* ``render``   frames per second at 1280x720 for 10k and 100k particles, agents in random order and
+               sorted by cell as a simulation leaves them (spheres and liquid);
 * ``memory``   RSS growth of 3,000-frame renders of 10k agents in every look (spheres, liquid, surface,
                additive + bloom, alpha + trails + AO), and whether it stays flat after warm-up;
 * ``flock``    a 100k-agent flock, steps per second;
