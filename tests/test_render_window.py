@@ -140,6 +140,7 @@ def test_live_window_when_a_display_exists(tmp_path, monkeypatch):
         w.close()
     img = iio.imread(tmp_path / "shot.png")
     assert img.shape[:2] == (240, 320 + w.panel_px)                  # the image framed beside the panel
+    np.testing.assert_array_equal(img[:, w.panel_px:, :3], w.renderer.to_numpy())   # the raster's very bytes
     assert img[120, w.panel_px + 160, 0] > 100                        # the red particle at the image's centre
     assert img[120, w.panel_px + 160, 1] < 100
     assert not (tmp_path / "imgui.ini").exists()

@@ -157,20 +157,18 @@ def require_vulkan() -> None:
         raise RenderError(st.message)
 
 
-def buffer_to_u8(buf: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
+def buffer_to_u8(buf: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """GGUI's float RGBA (W, H, 4) y-up image buffer -> uint8 (H, W, 3) rows top-first.
 
-    The buffer holds bytes / 255 (GGUI renders to RGBA8), so rounding recovers them.
-    ``tmp``: a float32 (H, W, 3) scratch array to reuse (saves ~4 ms at 1280x720).
+    The buffer holds bytes / 255 (GGUI renders to RGBA8), so rounding recovers them: one Taichi
+    pass in 16x16 tiles (numpy's rotate, scale, round and cast took ~13 ms at 1280x720, single
+    threaded). ``out``: a uint8 (H, W, 3) array to write into (else a new one).
     """
-    rgb = np.rot90(buf[..., :3])
-    if tmp is None or tmp.shape != rgb.shape:
-        tmp = np.empty(rgb.shape, np.float32)
-    np.multiply(rgb, 255.0, out=tmp)
-    np.add(tmp, 0.5, out=tmp)
-    np.clip(tmp, 0.0, 255.0, out=tmp)
-    out = np.empty(rgb.shape, np.uint8)
-    out[...] = tmp
+    W, H = buf.shape[0], buf.shape[1]
+    if out is None or out.shape != (H, W, 3):
+        out = np.empty((H, W, 3), np.uint8)
+    from .framing import buffer_to_u8 as convert
+    convert(np.ascontiguousarray(buf, np.float32), out)
     return out
 
 
@@ -184,12 +182,12 @@ class CanvasPresenter:
         self._ini = _ImguiIniGuard()
         self.window = ti.ui.Window(title, (self.width, self.height), show_window=False, vsync=False)
         self.canvas = self.window.get_canvas()
-        self._tmp = np.empty((self.height, self.width, 3), np.float32)
 
     def present(self, image) -> np.ndarray:
-        """Show ``image`` (a (W, H) vec3 field) and read it back: uint8 (H, W, 3) rows top-first."""
+        """Show ``image`` (a (W, H) vec3 field, :attr:`Renderer.image`) and read it back: uint8 (H, W, 3)
+        rows top-first."""
         self.canvas.set_image(image)
-        return buffer_to_u8(self.window.get_image_buffer_as_numpy(), self._tmp)
+        return buffer_to_u8(self.window.get_image_buffer_as_numpy())
 
     def close(self) -> None:
         self._ini.close(self.window)

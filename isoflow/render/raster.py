@@ -39,7 +39,7 @@ How a frame is drawn
   blend, additive, bloom, trail and AO buffers are read only in frames that used them.
   A tile with nothing drawn is neither cleared nor written, unless it showed something
   in the last frame (an empty 1280x720 frame: 7.3-9.9 -> 2.3-2.8 ms, three alternating runs).
-  The float image (``(W, H)`` y-up, for ``canvas.set_image``) is made from it when
+  The GGUI image (``(W, H)`` y-up uint8, for ``canvas.set_image``) is made from it when
   :attr:`Renderer.image` is asked for.
 
 Kernel arguments are ndarrays and scalars only (a struct argument costs
@@ -886,12 +886,11 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
 @cached
 @ti.kernel
 def _to_image(img: ti.template(), src: U8):
-    """The uint8 frame as GGUI's float image (y up); GGUI's canvas truncates f*255, so
-    ``(q + 0.5) / 255`` reads back exactly q."""
+    """The uint8 frame as GGUI's image: the same bytes, (W, H) y up (GGUI's canvas takes them as
+    they are; a float image cost two conversions more, one here and one in ``set_image``)."""
     H = src.shape[0]
     for x, y in img:
-        for k in ti.static(range(3)):
-            img[x, y][k] = ti.min((ti.cast(src[H - 1 - y, x, k], ti.f32) + 0.5) / 255.0, 1.0)
+        img[x, y] = ti.Vector([src[H - 1 - y, x, 0], src[H - 1 - y, x, 1], src[H - 1 - y, x, 2]], dt=ti.u8)
 
 
 # -- host side ---------------------------------------------------------------------------
@@ -939,7 +938,7 @@ def _unique_edges(faces: np.ndarray) -> np.ndarray:
 class Renderer:
     """Draws a :class:`DrawList` into a ``width`` x ``height`` image.
 
-    ``image``: ``ti.Vector.field(3, ti.f32, (W, H))``, y up (``canvas.set_image(r.image)``).
+    ``image``: ``ti.Vector.field(3, ti.u8, (W, H))``, y up (``canvas.set_image(r.image)``).
     :meth:`to_numpy`: ``uint8 (H, W, 3)``, rows top-first (for video and PNG).
     ``sketch_dir``: also look for shaders in ``<sketch_dir>/shaders``.
     """
@@ -951,7 +950,7 @@ class Renderer:
             raise RenderError(f"image size {self.width}x{self.height}: both must be at least 1 pixel")
         W, H = self.width, self.height
         self.sketch_dir = sketch_dir
-        self._image = ti.Vector.field(3, ti.f32, (W, H))   # filled from the uint8 frame when asked for
+        self._image = ti.Vector.field(3, ti.u8, (W, H))    # filled from the uint8 frame when asked for
         self._image_stale = False
         # the resolve kernel writes straight into this numpy array (no copy on the CPU backend;
         # ndarray.to_numpy() of the same 2.7 MB took ~20 ms here)
@@ -983,7 +982,8 @@ class Renderer:
         # writes an empty tile only where it did); and the background colour it was written in
         self._shown = ti.ndarray(ti.u8, (-(-W // RESOLVE_TILE) * -(-H // RESOLVE_TILE),))
         self._blend = ti.ndarray(ti.u8, self._shown.shape)    # blended fragments in the tile (mark_tile)
-        self._blend.fill(0)
+        for a in (self._shown, self._blend):
+            a.from_numpy(np.zeros(a.shape, np.uint8))
         self._tiletrail = None
         self._none1 = ti.ndarray(ti.f32, (1,))
         self._gbox = ti.ndarray(ti.i32, (8,))      # the bloom's box (GLOW_MARGIN)
@@ -1118,7 +1118,7 @@ class Renderer:
 
     @property
     def image(self):
-        """The last frame as ``ti.Vector.field(3, ti.f32, (W, H))``, y up, for ``canvas.set_image``
+        """The last frame as ``ti.Vector.field(3, ti.u8, (W, H))``, y up, for ``canvas.set_image``
         (converted from the uint8 frame on first use after a render: renders for video skip it)."""
         if self._image_stale:
             _to_image(self._image, self._u8)

@@ -284,7 +284,7 @@ class LiveWindow:
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
         self.renderer = Renderer(self.width, self.height, sketch_dir=sketch_dir)
-        self._framed = ti.Vector.field(3, ti.f32, (self.window_width, self.height))
+        self._framed = ti.Vector.field(3, ti.u8, (self.window_width, self.height))
         pw = self.panel_px / self.window_width
         self.PANEL = (0.0, 0.0, pw, 1.0)   # x, y (from the top), w, h as fractions of the window
         self.controller = InputController(self.camera, aspect=self.window_width / self.height,
@@ -412,7 +412,7 @@ class LiveWindow:
     def show(self, drawlist, settings, status: str = "") -> None:
         """Render ``drawlist`` with this window's camera, draw the panel, present."""
         self.renderer.render(drawlist, self.camera, settings)
-        bg = settings.background
+        bg = [int(min(max(float(c), 0.0), 1.0) * 255.0 + 0.5) for c in settings.background]
         from .framing import frame_beside
         frame_beside(self._framed, self.renderer.image, self.panel_px, bg[0], bg[1], bg[2])
         self.canvas.set_image(self._framed)
