@@ -620,6 +620,15 @@ def _bloom_down(addp: BUF, dst: ACCB, gbox: I1D):
                 dst[x, y, k] = 0.25 * c[k]
 
 
+@ti.func
+def _light_in(src: ti.template(), x, y, x0, y0, x1, y1):
+    """The light at (x, y) of ``src`` where that lies in the box x0..x1, y0..y1 (inclusive), else 0."""
+    c = vec3(0.0)
+    if x0 <= x <= x1 and y0 <= y <= y1:
+        c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
+    return c
+
+
 @cached
 @ti.kernel
 def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, gbox: I1D, axis: ti.template()):
@@ -647,9 +656,7 @@ def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, gbox: I1D, axis: ti.template()):
         xr0, xr1 = gbox[4], gbox[6]
     for x in range(ti.max(gbox[4] - m, 0), ti.min(gbox[6] + m + 1, W)):
         for y in range(ti.max(gbox[1] - ey, 0), ti.min(gbox[3] + ey + 1, H)):
-            c = vec3(0.0)
-            if xr0 <= x <= xr1 and yr0 <= y <= yr1:
-                c = vec3(src[x, y, 0], src[x, y, 1], src[x, y, 2])
+            c = _light_in(src, x, y, xr0, yr0, xr1, yr1)
             norm = 1.0
             g, step = 1.0, q       # g = q^(j^2), step = q^(2j+1)
             for j in range(1, R + 1):
@@ -657,20 +664,12 @@ def _bloom_pass(src: ACCB, dst: ACCB, fu: FU, gbox: I1D, axis: ti.template()):
                 step *= q * q
                 norm += 2.0 * g
                 va, vb = vec3(0.0), vec3(0.0)
-                if ti.static(axis == 0):
-                    if yr0 <= y <= yr1:
-                        xa, xb = ti.max(x - j, 0), ti.min(x + j, W - 1)
-                        if xr0 <= xa <= xr1:
-                            va = vec3(src[xa, y, 0], src[xa, y, 1], src[xa, y, 2])
-                        if xr0 <= xb <= xr1:
-                            vb = vec3(src[xb, y, 0], src[xb, y, 1], src[xb, y, 2])
+                if ti.static(axis == 0):     # edges clamped
+                    va = _light_in(src, ti.max(x - j, 0), y, xr0, yr0, xr1, yr1)
+                    vb = _light_in(src, ti.min(x + j, W - 1), y, xr0, yr0, xr1, yr1)
                 else:
-                    if xr0 <= x <= xr1:
-                        ya, yb = ti.max(y - j, 0), ti.min(y + j, H - 1)
-                        if yr0 <= ya <= yr1:
-                            va = vec3(src[x, ya, 0], src[x, ya, 1], src[x, ya, 2])
-                        if yr0 <= yb <= yr1:
-                            vb = vec3(src[x, yb, 0], src[x, yb, 1], src[x, yb, 2])
+                    va = _light_in(src, x, ti.max(y - j, 0), xr0, yr0, xr1, yr1)
+                    vb = _light_in(src, x, ti.min(y + j, H - 1), xr0, yr0, xr1, yr1)
                 c += g * (va + vb)
             c /= norm
             for k in ti.static(range(3)):
