@@ -693,8 +693,6 @@ def _glow_at(glow: ti.template(), x, y):
     return c
 
 
-
-
 @ti.func
 def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
                 addp: ti.template(), glow: ti.template(), trail: ti.template(), occ: ti.template(),
@@ -874,12 +872,10 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
                                      bg, bgq, glows, decay, ao)
                 if decay > 0.0:
                     tiletrail[t] = tmax
-            else:   # nothing blended here: the other buffers hold nothing in this tile
-                _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg,
-                              bgq, bloom, decay, ao)
-        else:
-            _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg, bgq,
-                          bloom, decay, ao)
+                continue
+        # nothing blended, glowing or fading here: the other buffers hold nothing in this tile
+        _resolve_tile(out, words, buf, acc, alp, addp, glow, trail, occ, False, packed, x0, y0, W, H, bg, bgq,
+                      0.0, decay, ao)
 
 
 @cached
