@@ -48,8 +48,6 @@ from ..uniforms import Uniforms
 from .raster import (ALPB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
                      F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, TILES, _sprite, depth_of, pack, to_screen, to_view)
 from ..launch import cached
-import os as _os
-EXP = int(_os.environ.get('LEXP', '0'))
 
 vec3 = ti.math.vec3
 U32 = ti.types.ndarray(dtype=ti.u32, ndim=2)
@@ -159,7 +157,7 @@ def liquid_splat(f3: ND3, f1: ND1, n: ti.i32, rev: ti.i32, fu: FU, lu: FU, buf: 
                                     w = 1.0 - q2
                                     _sprite(buf, acc, buf, tiles, fu, MODE_ALPHA, False, px, py, d, vec3(1.0, 1.0, 1.0),
                                             0.85 * w * w, vec3(dx, dy, nz))
-                    if phase == 0 and ti.static(EXP != 1):
+                    if phase == 0:
                         # thickness at half resolution: the chord through the sphere, behind-opaque skipped
                         hx, hy = 0.5 * sx, 0.5 * sy
                         hr = 0.5 * rq
