@@ -15,7 +15,7 @@ def frame_beside(dst: ti.template(), src: ti.template(), off: ti.i32, r: ti.u8, 
 
 
 @ti.kernel
-def buffer_to_u8(buf: ti.types.ndarray(dtype=ti.f32, ndim=3), out: ti.types.ndarray(dtype=ti.u8, ndim=3)):
+def unpack_buffer(buf: ti.types.ndarray(dtype=ti.f32, ndim=3), out: ti.types.ndarray(dtype=ti.u8, ndim=3)):
     """GGUI's float RGBA (W, H, 4) y-up buffer (bytes / 255) -> ``out``, uint8 (H, W, 3) rows
     top-first, rounded, walking 16x16 tiles (the buffer column-major, the image row-major)."""
     W, H = buf.shape[0], buf.shape[1]

@@ -167,8 +167,8 @@ def buffer_to_u8(buf: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     W, H = buf.shape[0], buf.shape[1]
     if out is None or out.shape != (H, W, 3):
         out = np.empty((H, W, 3), np.uint8)
-    from .framing import buffer_to_u8 as convert
-    convert(np.ascontiguousarray(buf, np.float32), out)
+    from .framing import unpack_buffer
+    unpack_buffer(np.ascontiguousarray(buf, np.float32), out)
     return out
 
 
