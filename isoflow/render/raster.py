@@ -764,6 +764,22 @@ def _resolve_px(buf: ti.template(), acc: ti.template(), alp: ti.template(),
 
 
 @ti.func
+def _put4(words: ti.template(), row, g, a, b, c, d):
+    """Image pixels 4 g .. 4 g + 3 of ``row``, 24-bit colours ``a, b, c, d``, as three u32 words."""
+    w = g * 3
+    words[row, w] = a | (b << 24)
+    words[row, w + 1] = (b >> 8) | (c << 16)
+    words[row, w + 2] = (c >> 16) | (d << 8)
+
+
+@ti.func
+def _put1(out: ti.template(), row, x, q):
+    """Image pixel ``x`` of ``row``, 24-bit colour ``q``, as three bytes."""
+    for k in ti.static(range(3)):
+        out[row, x, k] = ti.cast((q >> (8 * k)) & 255, ti.u8)
+
+
+@ti.func
 def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), acc: ti.template(),
                   alp: ti.template(), addp: ti.template(), glow: ti.template(), trail: ti.template(),
                   occ: ti.template(), extra: ti.template(), packed: ti.template(), x0, y0, W, H, bg, bgq, bloom,
@@ -783,10 +799,7 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
                                                 bgq, bloom, decay, ao)
                             c[i] = q
                             tmax = ti.max(tmax, tw)
-                        w = xg // 4 * 3
-                        words[H - 1 - y, w] = c[0] | (c[1] << 24)
-                        words[H - 1 - y, w + 1] = (c[1] >> 8) | (c[2] << 16)
-                        words[H - 1 - y, w + 2] = (c[2] >> 16) | (c[3] << 8)
+                        _put4(words, H - 1 - y, xg // 4, c[0], c[1], c[2], c[3])
             else:
                 for i in range(RESOLVE_TILE):
                     x = x0 + i
@@ -794,8 +807,7 @@ def _resolve_tile(out: ti.template(), words: ti.template(), buf: ti.template(), 
                         q, tw = _resolve_px(buf, acc, alp, addp, glow, trail, occ, extra, x, y, bg, bgq, bloom,
                                             decay, ao)
                         tmax = ti.max(tmax, tw)
-                        for k in ti.static(range(3)):
-                            out[H - 1 - y, x, k] = ti.cast((q >> (8 * k)) & 255, ti.u8)
+                        _put1(out, H - 1 - y, x, q)
     return tmax
 
 
@@ -855,14 +867,10 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
                 for y in range(y0, ye):
                     if ti.static(packed):
                         for g in range(x0 // 4, xe // 4):
-                            w = g * 3
-                            words[H - 1 - y, w] = bgw | (bgw << 24)
-                            words[H - 1 - y, w + 1] = (bgw >> 8) | (bgw << 16)
-                            words[H - 1 - y, w + 2] = (bgw >> 16) | (bgw << 8)
+                            _put4(words, H - 1 - y, g, bgw, bgw, bgw, bgw)
                     else:
                         for x in range(x0, xe):
-                            for k in ti.static(range(3)):
-                                out[H - 1 - y, x, k] = ti.cast((bgw >> (8 * k)) & 255, ti.u8)
+                            _put1(out, H - 1 - y, x, bgw)
                 shown[t] = ti.u8(0)
             continue
         shown[t] = ti.u8(1)
