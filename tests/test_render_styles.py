@@ -329,6 +329,114 @@ def test_the_narrow_range_filter_follows_a_slope_and_keeps_layers_apart():
     assert not out[e == 0].any() and (out[e > 0] >= 5.0 - 1e-4).all()
 
 
+EMPTY64 = 0xFFFFFFFFFFFFFFFF
+
+
+def packed(z, rgb):
+    """Packed depth + 24-bit colour words as the raster keeps them (EMPTY64 where ``z`` is nan)."""
+    q = rgb[..., 0].astype(np.uint64) | (rgb[..., 1].astype(np.uint64) << 8) | (rgb[..., 2].astype(np.uint64) << 16)
+    bits = np.asarray(z, np.float32).view(np.uint32).astype(np.uint64)
+    return np.where(np.isnan(z), np.uint64(EMPTY64), (bits << np.uint64(32)) | q)
+
+
+@pytest.mark.parametrize("sc", [2, 3, 4])
+def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
+    """:func:`isoflow.render.liquid.liquid_commit` against the rule its docstring states, worked out
+    here in numpy: each image pixel blends the 2x2 liquid pixels around its centre bilinearly; of a
+    share c of that weight on liquid, more than 1/4 draws, and below 3/4 the liquid covers 2c - 1/2
+    of the pixel over what is behind (the background, or what is drawn there)."""
+    import taichi as ti
+    from isoflow.render import liquid as L, raster as RA
+    from isoflow.uniforms import Uniforms
+    rng = np.random.default_rng(sc)
+    w, h = 13, 11
+    z = rng.uniform(1.0, 2.0, (w, h)).astype(np.float32)
+    yy, xx = np.meshgrid(np.arange(h), np.arange(w))
+    z[(xx - 6.3) ** 2 + (yy - 5.2) ** 2 > 20] = np.nan      # a disc of liquid: its silhouette
+    z[6, 5] = np.nan                                          # and a hole
+    col = rng.integers(0, 256, (w, h, 3))
+    FW, FH = w * sc - 1, h * sc - 2                           # the image need not be a whole number of them
+    bgc = np.array([200, 10, 90])
+    back = np.full((FW, FH), np.nan, np.float32)
+    back[: FW // 2] = 1.5                                     # something drawn behind part of it (and in front)
+    bcol = np.broadcast_to(np.array([5, 250, 40]), (FW, FH, 3))
+    lcol, buf, box = ti.ndarray(ti.u64, (w, h)), ti.ndarray(ti.u64, (FW, FH)), ti.ndarray(ti.i32, 4)
+    lcol.from_numpy(packed(z, col))
+    buf.from_numpy(packed(back, bcol))
+    ok = ~np.isnan(z)
+    lx, ly = np.nonzero(ok)
+    box.from_numpy(np.array([lx.min(), ly.min(), lx.max(), ly.max()], np.int32))   # as the splats leave it
+    fu = Uniforms(RA.FRAME_SLOTS)
+    fu.host[RA.F_BG:RA.F_BG + 3] = bgc / 255.0
+    L.liquid_commit(lcol, buf, fu.sync(), box, sc)
+    out = buf.to_numpy()
+    for X in range(FW):
+        for Y in range(FH):
+            taps = []
+            for (cx, wx) in _axis_taps(X, sc, w):
+                for (cy, wy) in _axis_taps(Y, sc, h):
+                    taps.append((cx, cy, wx * wy))
+            c = sum(wt for cx, cy, wt in taps if ok[cx, cy]) / (4 * sc * sc)
+            old = packed(back[X, Y], bcol[X, Y])
+            if c <= 0.25:
+                assert out[X, Y] == old, (X, Y)
+                continue
+            wsum = sum(wt for cx, cy, wt in taps if ok[cx, cy])
+            rgb = np.array([(sum(wt * col[cx, cy, k] for cx, cy, wt in taps if ok[cx, cy]) + wsum // 2) // wsum
+                            for k in range(3)])
+            zz = sum(wt * float(z[cx, cy]) for cx, cy, wt in taps if ok[cx, cy]) / wsum
+            if not zz < back[X, Y] and not np.isnan(back[X, Y]):     # what is drawn there is nearer
+                assert out[X, Y] == old, (X, Y)
+                continue
+            if c < 0.75:
+                under = bgc if np.isnan(back[X, Y]) else bcol[X, Y]
+                rgb = under + (2 * c - 0.5) * (rgb - under)
+            got = out[X, Y]
+            assert abs((got >> np.uint64(32)).astype(np.uint32).view(np.float32) - zz) < 1e-5, (X, Y, c, zz)
+            got_rgb = np.array([(int(got) >> (8 * k)) & 255 for k in range(3)])
+            assert np.abs(got_rgb - rgb).max() <= 1.0, (X, Y, c, got_rgb, rgb)
+
+
+def _axis_taps(X, sc, n):
+    """(liquid pixel, weight in 1 / (2 sc)) of image pixel X along one axis: the two around its centre."""
+    u2 = 2 * X + 1 - sc          # 2 sc times the centre's position in liquid pixels, less sc
+    x0 = u2 // (2 * sc)
+    ax = u2 - 2 * sc * x0
+    return [(x, wt) for x, wt in ((x0, 2 * sc - ax), (x0 + 1, ax)) if wt > 0 and 0 <= x < n]
+
+
+@pytest.mark.parametrize("sc", [2, 3])
+def test_what_is_behind_the_liquid_is_averaged_so_a_thin_line_stays_whole(sc):
+    """:func:`isoflow.render.liquid.liquid_behind`: the copy at the liquid's resolution averages the
+    sc x sc image pixels (the background where nothing is drawn), so a line one pixel wide behind
+    the liquid shows in every row of it, not in dashes."""
+    import taichi as ti
+    from isoflow.render import liquid as L, raster as RA
+    from isoflow.uniforms import Uniforms
+    w, h = 12, 10
+    FW, FH = w * sc, h * sc
+    z = np.full((FW, FH), np.nan, np.float32)
+    z[FW // 2 + 1] = 3.0                                      # a vertical line, one pixel wide
+    z[:, 1] = 3.0                                             # and a horizontal one
+    line = np.array([30, 60, 240])
+    bgc = np.array([250, 250, 250])
+    buf, box, bg = ti.ndarray(ti.u64, (FW, FH)), ti.ndarray(ti.i32, 4), ti.ndarray(ti.u32, (w, h))
+    buf.from_numpy(packed(z, np.broadcast_to(line, (FW, FH, 3))))
+    box.from_numpy(np.array([2, 2, w - 3, h - 3], np.int32))   # grown by REFRACT_REACH, clamped: all of it
+    fu = Uniforms(RA.FRAME_SLOTS)
+    fu.host[RA.F_BG:RA.F_BG + 3] = bgc / 255.0
+    L.liquid_behind(buf, bg, fu.sync(), box, sc)
+    got = bg.to_numpy()
+    rgb = np.stack([(got >> (8 * k)) & 255 for k in range(3)], -1).astype(float)
+    drawn = ~np.isnan(z)
+    share = drawn.reshape(w, sc, h, sc).mean(axis=(1, 3))[..., None]
+    want = np.floor(share * line + (1 - share) * bgc + 0.5)
+    has = share[..., 0] > 0
+    assert np.array_equal(got[~has], np.full((~has).sum(), L.EMPTY32, np.uint32))    # the background: none
+    assert np.abs(rgb[has] - want[has]).max() <= 1
+    assert has[(FW // 2 + 1) // sc].all() and has[:, 0].all()     # every row and column of the lines
+
+
 def test_liquid_draws_in_front_of_opaque_and_refracts_nothing_missing():
     r = Renderer(W, H)
     water = slab(nx=20, ny=3, nz=20)

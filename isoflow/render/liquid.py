@@ -58,7 +58,8 @@ from ..errors import RenderError
 from ..swarm import DENSITY, MASS, ND1, ND3, POS, SIZE, VEL
 from ..uniforms import Uniforms
 from .raster import (ALPB, BUF, F_BG, F_CX, F_CY, F_FAR, F_H, F_HALF, F_K, F_NEAR, F_ORTHO, F_SHINE, F_SPEC,
-                     F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, TILES, _sprite, depth_of, pack, to_screen, to_view)
+                     F_VIEW, F_W, FRAME_SLOTS, FU, MODE_ALPHA, TILES, _sprite, bg_levels, depth_of, pack, to_screen,
+                     to_view)
 from ..launch import cached
 
 vec3 = ti.math.vec3
@@ -242,6 +243,8 @@ def liquid_depth(zbuf: U32, za: F2, buf: BUF, box: I1, sc: ti.i32):
 #: (seen on the tap's pool at 1280x720) that the binomials after it do not take out; 12 keeps the
 #: step at 1 or 2 up to the default largest radius
 FILTER_TAPS = 12
+#: radii up to this many pixels are sampled at every pixel; wider ones at every second at least
+FINE_TAPS = 6
 #: the narrow-range filter's clamp (Truong & Yuksel's mu, their clamp ratio 1): samples behind the
 #: range, and empty pixels, count as this many agent radii behind the centre
 CLAMP_RADII = 1.0
@@ -297,6 +300,8 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
                 R = ti.min(ti.cast(rpx, ti.i32), maxf)
                 if R >= 1:
                     st = (R + FILTER_TAPS - 1) // FILTER_TAPS     # pixels between samples
+                    if R > FINE_TAPS:
+                        st = ti.max(st, 2)
                     taps = FILTER_TAPS                            # R // st, without a division
                     while taps * st > R:
                         taps -= 1
@@ -450,21 +455,36 @@ REFRACT_REACH = 64
 
 @cached
 @ti.kernel
-def liquid_behind(buf: BUF, bgc: U32, box: I1, sc: ti.i32):
+def liquid_behind(buf: BUF, bgc: U32, fu: FU, box: I1, sc: ti.template()):
     """What is behind the liquid, at the liquid's resolution: the packed colour (24 bits, or
-    EMPTY32 for the background) of the frame's pixel at each liquid pixel's centre, over the box
-    grown by REFRACT_REACH (clamped to the image). The shade pass reads its refracted samples
+    EMPTY32 for the background) of the frame's sc x sc pixels under each liquid pixel, averaged
+    (the background where nothing is drawn), over the box grown by REFRACT_REACH (clamped to the
+    image). Averaged, not sampled at the centre: a line one image pixel wide behind the liquid
+    (the edge of a box) was sampled into dashes. The shade pass reads its refracted samples
     here: a small 32-bit copy keeps those scattered reads in cache, where reads of the
     full-resolution 64-bit frame missed (measured: 7 of 16 ms of the shade at 10k agents)."""
     FW, FH = buf.shape[0], buf.shape[1]
     W, H = bgc.shape[0], bgc.shape[1]
-    half = sc // 2
+    bg, bgq, bgw = bg_levels(fu)
     for x in range(ti.max(box[0] - REFRACT_REACH, 0), ti.min(box[2] + REFRACT_REACH + 1, W)):
         for y in range(ti.max(box[1] - REFRACT_REACH, 0), ti.min(box[3] + REFRACT_REACH + 1, H)):
-            v = buf[ti.min(x * sc + half, FW - 1), ti.min(y * sc + half, FH - 1)]
             out = ti.u32(EMPTY32)
-            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                out = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+            if ti.static(sc == 1):
+                v = buf[x, y]
+                if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                    out = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
+            else:
+                lanes = ti.u64(0)
+                drawn = 0
+                for i, j in ti.static(ti.ndrange(sc, sc)):
+                    v = buf[ti.min(x * sc + i, FW - 1), ti.min(y * sc + j, FH - 1)]
+                    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                        lanes += _spread(v)
+                        drawn += 1
+                    else:
+                        lanes += _spread(ti.cast(bgw, ti.u64))
+                if drawn > 0:
+                    out = _div_lanes(lanes, sc * sc)
             bgc[x, y] = out
 
 
@@ -572,33 +592,8 @@ def liquid_normals(za: F2, nrm: F3D, fu: FU, box: I1):
             nrm[x, y, c] = n[c]
 
 
-@ti.func
-def _liquid_3x3(lcol: ti.template(), box: ti.template(), x: ti.i32, y: ti.i32):
-    """The 3x3 liquid pixels around (x, y), unpacked: colours (0-255, one row each), depths, 1
-    where a pixel holds liquid (inside the box), and whether any does."""
-    col = ti.Matrix.zero(ti.f32, 9, 3)
-    zs = ti.Vector.zero(ti.f32, 9)
-    ok = ti.Vector.zero(ti.f32, 9)
-    anyv = 0
-    for a, b in ti.static(ti.ndrange(3, 3)):
-        xx, yy = x + a - 1, y + b - 1
-        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-            v = lcol[xx, yy]
-            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                rgb = ti.cast(v & ti.u64(0xFFFFFF), ti.u32)
-                col[a * 3 + b, 0] = ti.cast(rgb & 255, ti.f32)
-                col[a * 3 + b, 1] = ti.cast((rgb >> 8) & 255, ti.f32)
-                col[a * 3 + b, 2] = ti.cast((rgb >> 16) & 255, ti.f32)
-                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                ok[a * 3 + b] = 1.0
-                anyv = 1
-    return col, zs, ok, anyv
-
-
-
 #: lanes of the integer upsample: channel c of a packed colour at bit 20 c of a u64
 LANE_MASK = 0xFF | (0xFF << 20) | (0xFF << 40)
-LANE_HALF16 = 8 | (8 << 20) | (8 << 40)
 
 
 @ti.func
@@ -626,105 +621,132 @@ def _divide(lanes, w):
     return rgb
 
 
+def _taps(sc: int) -> list:
+    """The bilinear upsample by ``sc`` along one axis, in integers: for each of the ``sc`` image
+    pixels of a liquid pixel, the (column of the 3 around it, weight in units of 1 / (2 sc)) of the
+    liquid pixels it blends (weights of 0 left out). Image pixel i's centre lies (2 i + 1 - sc) / (2 sc)
+    of a liquid pixel from the liquid pixel's centre."""
+    out = []
+    for i in range(sc):
+        f = 2 * i + 1 - sc
+        if f >= 0:      # between this column (1) and the next (2)
+            taps = [(1, 2 * sc - f), (2, f)]
+        else:           # between the one before (0) and this one
+            taps = [(0, -f), (1, 2 * sc + f)]
+        out.append([(c, w) for c, w in taps if w > 0])
+    return out
+
+
+@ti.func
+def _div_lanes(lanes, d: ti.template()):
+    """Three lanes each divided by the constant ``d`` (rounded) into a 24-bit colour."""
+    rgb = ti.u32(0)
+    if ti.static(d & (d - 1) == 0):     # a power of two: one add and a shift do all three lanes
+        half = ti.static((d // 2) | ((d // 2) << 20) | ((d // 2) << 40))
+        rgb = _gather(lanes + ti.u64(half), ti.static(d.bit_length() - 1))
+    else:
+        for c in ti.static(range(3)):
+            q = (ti.cast((lanes >> ti.u64(20 * c)) & ti.u64(0xFFFFF), ti.u32) + ti.u32(d // 2)) // ti.u32(d)
+            rgb |= q << (8 * c)
+    return rgb
+
+
+@ti.func
+def _mix24(a, b, t):
+    """24-bit colour ``a`` blended towards ``b`` by ``t`` (0-1), rounded."""
+    out = ti.u32(0)
+    for c in ti.static(range(3)):
+        ca = ti.cast((a >> (8 * c)) & 255, ti.f32)
+        cb = ti.cast((b >> (8 * c)) & 255, ti.f32)
+        out |= ti.cast(ca + t * (cb - ca) + 0.5, ti.u32) << (8 * c)
+    return out
+
+
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, box: I1, sc: ti.template()):
+def liquid_commit(lcol: BUF, buf: BUF, fu: FU, box: I1, sc: ti.template()):
     """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
-    resolution where that is lower (a full-resolution pixel is liquid where at least half its
-    bilinear weight falls on liquid pixels). Each image pixel has one thread, so plain stores do."""
+    resolution where that is lower. Each image pixel has one thread, so plain stores do.
+
+    The silhouette is antialiased: of an image pixel whose bilinear weight falls on liquid pixels
+    by a share ``c``, the liquid covers ``2 c - 1/2`` (clamped to 0-1) and is blended by that over
+    what is behind it (the background where nothing is), so the edge stays where the weight is
+    half and is a ramp of half a liquid pixel instead of steps of whole ones.
+
+    Upsampled, one thread per liquid pixel reads and unpacks its 3x3 neighbourhood once for the
+    sc x sc image pixels it covers; each blends the 2x2 liquid pixels around its centre with
+    weights known when the kernel is compiled (:func:`_taps`), in integers: the weights in units of
+    1 / (2 sc) a side, the three 8-bit channels spread into 20-bit lanes of one u64 so that one
+    multiply-add blends all three."""
     FW, FH = buf.shape[0], buf.shape[1]
+    bg, bgq, bgw = bg_levels(fu)
     if ti.static(sc == 1):
         for X in range(box[0], box[2] + 1):
             for Y in range(box[1], box[3] + 1):
                 v = lcol[X, Y]
                 if v < buf[X, Y]:
                     buf[X, Y] = v
-    elif ti.static(sc == 2):
-        # the general path below unrolled for 2: image pixel (2x + i, 2y + j) blends liquid columns
-        # x - 1 + i, x + i and rows y - 1 + j, y + j, the centre one weighted 9/16, the others 3/16,
-        # 3/16, 1/16; a pixel whose centre liquid pixel is empty gets at most 7/16 of the weight and
-        # stays as it is. In integers: the weights in sixteenths, the three 8-bit channels spread
-        # into 20-bit lanes of one u64 so that one multiply-add blends all three
-        for x in range(box[0], box[2] + 1):
-            for y in range(box[1], box[3] + 1):
-                if lcol[x, y] != ti.u64(0xFFFFFFFFFFFFFFFF):
-                    lanes = ti.Vector.zero(ti.u64, 9)
-                    zs = ti.Vector.zero(ti.f32, 9)
-                    ok = ti.Vector.zero(ti.u32, 9)
-                    for a, b in ti.static(ti.ndrange(3, 3)):
-                        xx, yy = x + a - 1, y + b - 1
-                        if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-                            v = lcol[xx, yy]
-                            if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                                lanes[a * 3 + b] = _spread(v)
-                                zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                                ok[a * 3 + b] = ti.u32(1)
-                    if ok.sum() == ti.u32(9) and 2 * x + 1 < FW and 2 * y + 1 < FH:
-                        # inside the liquid (most pixels): all four weights of each image pixel count
-                        for i, j in ti.static(ti.ndrange(2, 2)):
-                            kh = ti.static((2 * i) * 3 + 1)      # the column beside, the row beside, the corner
-                            kv = ti.static(3 + 2 * j)
-                            kd = ti.static((2 * i) * 3 + 2 * j)
-                            csum = ti.u64(9) * lanes[4] + ti.u64(3) * (lanes[kh] + lanes[kv]) + lanes[kd]
-                            zq = (9.0 * zs[4] + 3.0 * (zs[kh] + zs[kv]) + zs[kd]) * 0.0625
-                            v = (ti.cast(ti.bit_cast(zq, ti.u32), ti.u64) << ti.u64(32)) | \
-                                ti.cast(_gather(csum + ti.u64(LANE_HALF16), 4), ti.u64)
-                            if v < buf[2 * x + i, 2 * y + j]:
-                                buf[2 * x + i, 2 * y + j] = v
-                    else:
-                        for i, j in ti.static(ti.ndrange(2, 2)):
-                            X, Y = 2 * x + i, 2 * y + j
-                            if X < FW and Y < FH:
-                                wsum = ti.u32(0)
-                                csum = ti.u64(0)
-                                zsum = 0.0
-                                for dx, dy in ti.static(ti.ndrange(2, 2)):
-                                    k = ti.static((i + dx) * 3 + (j + dy))
-                                    w16 = ti.static((3 if i + dx == 1 else 1) * (3 if j + dy == 1 else 1))
-                                    w = ok[k] * ti.u32(w16)
-                                    csum += ti.cast(w, ti.u64) * lanes[k]
-                                    zsum += ti.cast(w, ti.f32) * zs[k]
-                                    wsum += w
-                                if wsum >= ti.u32(8):
-                                    rgb = ti.u32(0)
-                                    if wsum == ti.u32(16):      # all four: a shift rounds the three lanes
-                                        rgb = _gather(csum + ti.u64(LANE_HALF16), 4)
-                                    else:
-                                        rgb = _divide(csum, wsum)
-                                    bits = ti.bit_cast(ti.max(zsum / ti.cast(wsum, ti.f32), 0.0), ti.u32)
-                                    v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
-                                    if v < buf[X, Y]:
-                                        buf[X, Y] = v
     else:
-        # one thread per liquid pixel: its 3x3 neighbourhood read and unpacked once serves all
-        # sc x sc image pixels it covers (each blends the 2x2 liquid pixels around its centre)
-        for x in range(box[0], box[2] + 1):
-            for y in range(box[1], box[3] + 1):
-                col, zs, ok, anyv = _liquid_3x3(lcol, box, x, y)
-                if anyv:
-                    for i, j in ti.ndrange(sc, sc):
-                        X, Y = x * sc + i, y * sc + j
+        taps = ti.static(_taps(sc))
+        D = ti.static(4 * sc * sc)      # the weights' sum
+        # every pixel of the box and one more around it: a pixel beside the liquid gets up to 7/16
+        # of its weight from it
+        for x in range(ti.max(box[0] - 1, 0), ti.min(box[2] + 2, lcol.shape[0])):
+            for y in range(ti.max(box[1] - 1, 0), ti.min(box[3] + 2, lcol.shape[1])):
+                lanes = ti.Vector.zero(ti.u64, 9)
+                zs = ti.Vector.zero(ti.f32, 9)
+                ok = ti.Vector.zero(ti.u32, 9)
+                for a, b in ti.static(ti.ndrange(3, 3)):
+                    xx, yy = x + a - 1, y + b - 1
+                    if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                        v = lcol[xx, yy]
+                        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                            lanes[a * 3 + b] = _spread(v)
+                            zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                            ok[a * 3 + b] = ti.u32(1)
+                if ok.sum() == ti.u32(9) and sc * x + sc - 1 < FW and sc * y + sc - 1 < FH:
+                    # inside the liquid (most pixels): every weight counts, the sum is D
+                    for i, j in ti.static(ti.ndrange(sc, sc)):
+                        csum = ti.u64(0)
+                        zq = 0.0
+                        for (ca, wa) in ti.static(taps[i]):
+                            for (cb, wb) in ti.static(taps[j]):
+                                csum += ti.u64(wa * wb) * lanes[ca * 3 + cb]
+                                zq += ti.static(wa * wb / D) * zs[ca * 3 + cb]
+                        v = (ti.cast(ti.bit_cast(zq, ti.u32), ti.u64) << ti.u64(32)) | \
+                            ti.cast(_div_lanes(csum, D), ti.u64)
+                        if v < buf[sc * x + i, sc * y + j]:
+                            buf[sc * x + i, sc * y + j] = v
+                else:
+                    for i, j in ti.static(ti.ndrange(sc, sc)):
+                        X, Y = sc * x + i, sc * y + j
                         if X < FW and Y < FH:
-                            fx = (i + 0.5) / sc - 0.5     # offset from this liquid pixel's centre, in (-0.5, 0.5)
-                            fy = (j + 0.5) / sc - 0.5
-                            ox, oy = 0, 0                 # the 2x2 block: columns ox, ox + 1 of the 3x3
-                            if fx >= 0.0:
-                                ox = 1
-                            if fy >= 0.0:
-                                oy = 1
-                            ax = fx - (ox - 1)            # weight of the right column
-                            ay = fy - (oy - 1)
-                            wsum, zsum = 0.0, 0.0
-                            csum = vec3(0.0)
-                            for dx, dy in ti.static(ti.ndrange(2, 2)):
-                                k = (ox + dx) * 3 + (oy + dy)
-                                w = (ax if dx else 1.0 - ax) * (ay if dy else 1.0 - ay) * ok[k]
-                                csum += w * vec3(col[k, 0], col[k, 1], col[k, 2])
-                                zsum += w * zs[k]
-                                wsum += w
-                            if wsum >= 0.5:
-                                v = pack(zsum / wsum, csum / (255.0 * wsum))
-                                if v < buf[X, Y]:
+                            wsum = ti.u32(0)
+                            csum = ti.u64(0)
+                            zsum = 0.0
+                            for (ca, wa) in ti.static(taps[i]):
+                                for (cb, wb) in ti.static(taps[j]):
+                                    w = ok[ca * 3 + cb] * ti.u32(wa * wb)
+                                    csum += ti.cast(w, ti.u64) * lanes[ca * 3 + cb]
+                                    zsum += ti.cast(w, ti.f32) * zs[ca * 3 + cb]
+                                    wsum += w
+                            if 4 * wsum > ti.u32(D):
+                                rgb = ti.u32(0)
+                                if wsum == ti.u32(D):
+                                    rgb = _div_lanes(csum, D)
+                                else:
+                                    rgb = _divide(csum, wsum)
+                                bits = ti.bit_cast(ti.max(zsum / ti.cast(wsum, ti.f32), 0.0), ti.u32)
+                                old = buf[X, Y]
+                                v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
+                                if v < old:
+                                    if 4 * wsum < ti.u32(3 * D):
+                                        # the silhouette: blended over what is behind
+                                        back = bgw
+                                        if old != ti.u64(0xFFFFFFFFFFFFFFFF):
+                                            back = ti.cast(old & ti.u64(0xFFFFFF), ti.u32)
+                                        a = 2.0 * ti.cast(wsum, ti.f32) / D - 0.5
+                                        v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(_mix24(back, rgb, a), ti.u64)
                                     buf[X, Y] = v
 
 
@@ -868,9 +890,9 @@ class LiquidPass:
                 liquid_filter(self.zb, self.za, fu, lu, self.box, 0)
             liquid_binomial(self.za, self.zb, lu, self.box)
             liquid_binomial(self.zb, self.za, lu, self.box)
-        liquid_behind(buf, self.bgc, self.box, sc)
+        liquid_behind(buf, self.bgc, fu, self.box, sc)
         liquid_shade(self.za, self.thick3, self.bgc, self.lcol, self.sky, fu, lu, self.box)
-        liquid_commit(self.lcol, buf, self.box, sc)
+        liquid_commit(self.lcol, buf, fu, self.box, sc)
         spray = self._spray
         if spray:
             liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, tiles, self.box, 1, 1,

@@ -86,6 +86,15 @@ RESOLVE_TILE = 16
 TRAIL_END = 1.0 / 1024.0
 
 
+@ti.func
+def bg_levels(fu: ti.template()):
+    """The background colour (0-1), its 8-bit levels (:func:`levels` on the device) and those packed
+    as a 24-bit colour, red lowest."""
+    bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
+    bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
+    return bg, bgq, bgq[0] | (bgq[1] << 8) | (bgq[2] << 16)
+
+
 def levels(rgb) -> tuple:
     """The 8-bit levels the resolve writes for colour ``rgb`` (0-1): clamped, x 255, rounded."""
     return tuple(int(min(max(float(c), 0.0), 1.0) * 255.0 + 0.5) for c in rgb)
@@ -837,9 +846,7 @@ def _resolve(out: U8, words: U32W, buf: BUF, acc: ACCB, alp: ALPB, addp: BUF, gl
     new background colour, the first frame). ``shown`` and ``tiletrail`` are kept per tile;
     ``blend`` is cleared for the next frame."""
     H = ti.cast(fu[F_H], ti.i32)
-    bg = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
-    bgq = ti.cast(ti.math.clamp(bg, 0.0, 1.0) * 255.0 + 0.5, ti.u32)
-    bgw = bgq[0] | (bgq[1] << 8) | (bgq[2] << 16)
+    bg, bgq, bgw = bg_levels(fu)
     W = ti.cast(fu[F_W], ti.i32)
     bloom = fu[F_BLOOM]
     decay = fu[F_TRAILS]
