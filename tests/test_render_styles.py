@@ -205,9 +205,9 @@ def test_user_shader_returning_rgba_and_radius(tmp_path):
         draw(r, [(b, {"shader": "halo"})], s)
 
 
-def test_liquid_resolution_auto_halves_large_images_only():
+def test_liquid_resolution_auto_coarsens_large_images_only():
     s = RenderSettings()
-    assert s.liquid_scale(640) == 1 and s.liquid_scale(1280) == 2
+    assert [s.liquid_scale(w) for w in (640, 959, 960, 1279, 1280, 1919, 1920, 3840)] == [1, 1, 2, 2, 3, 3, 4, 4]
     s.liquid_resolution = 3
     assert s.liquid_scale(640) == 3
 

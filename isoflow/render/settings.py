@@ -28,6 +28,8 @@ BACKENDS = ("ggui", "raster", "ggui-scene")
 STYLES = ("spheres", "liquid", "surface")
 #: how sphere-style particles combine with what is behind them (``render.blend``, or ``blend=`` of a draw)
 BLENDS = ("opaque", "alpha", "additive")
+#: ``liquid_resolution = 0``: images at least this wide draw the liquid at 2, 3, 4 image pixels a liquid pixel
+LIQUID_AUTO_WIDTHS = (960, 1280, 1920)
 X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower",
                 "veryslow")
 
@@ -91,7 +93,8 @@ class RenderSettings(Parametrized):
                              "(beyond where the surface slopes to) is another layer, not blurred into it")
     liquid_resolution = Param(0, min=0, max=4,
                               doc="liquid: image pixels per liquid pixel (1 = full resolution; 2 = half, about "
-                                  "2x faster, upsampled bilinearly; 0 = 2 from 960 pixels wide, else 1)")
+                                  "2x faster; upsampled bilinearly, the silhouette antialiased; 0 = auto: 1 below "
+                                  "960 pixels wide, 2 below 1280, 3 below 1920, else 4)")
     liquid_iterations = Param(1, min=0, max=8, doc="liquid: passes (y then x) of the depth filter")
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
@@ -134,7 +137,11 @@ class RenderSettings(Parametrized):
     def liquid_scale(self, width: int) -> int:
         """The liquid's pixels per image pixel for an image ``width`` wide (``liquid_resolution``, 0 = auto)."""
         r = int(self.liquid_resolution)
-        return r if r > 0 else (2 if int(width) >= 960 else 1)
+        if r > 0:
+            return r
+        # the liquid about 430-640 pixels wide: its surface is smoothed over several agent radii,
+        # so finer pixels add little but the silhouette's steps, which the upsample antialiases
+        return 1 + sum(int(width) >= w for w in LIQUID_AUTO_WIDTHS)
 
     def frame_count(self) -> int:
         """Frames to render: ``frames`` if set, else ``round(fps * seconds)`` (at least 1)."""
