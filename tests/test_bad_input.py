@@ -269,12 +269,12 @@ def test_sys_exit_in_draw_is_an_error_and_leaves_nothing(capsys, tmp_path, dots)
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 100 kB tmpfs (root only; skipped where mounting is not allowed): less than the default render
-    of 60 frames at 640x480 takes in any format (its MP4 is 180 kB)."""
+    """A 40 kB tmpfs (root only; skipped where mounting is not allowed): less than the default render
+    of 60 frames at 640x480 takes in any format (its MP4 is 97 kB)."""
     import subprocess
     d = tmp_path / "small"
     d.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=100k", "tmpfs", str(d)], capture_output=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=40k", "tmpfs", str(d)], capture_output=True)
     if r.returncode != 0:
         pytest.skip("cannot mount a small tmpfs here")
     try:

@@ -297,9 +297,12 @@ def test_a_frame_is_the_same_after_any_other_frame(size):
     s = st.swarm("p", 300, space=None)
     s.add_points(rng.normal(0.0, 0.2, (300, 3)), color=rng.uniform(0.0, 1.0, (300, 3)), size=0.05)
     cam = front_camera()
+    base = s.f3.to_numpy()
 
     def scene(x, bg=None, look=None):
-        p = s.f3.to_numpy()
+        # from the same positions each time: moving them by x - their mean again would change
+        # them in the last bit, and the fresh renderer would draw other agents
+        p = base.copy()
         p[0, :s.n, 0] += x - p[0, :s.n, 0].mean()
         s.f3.from_numpy(p)
         dl = DrawList(background=bg)

@@ -285,13 +285,41 @@ def test_a_disordered_slab_seen_at_an_angle_renders_smooth():
     assert np.median(ang) < 2.0 and np.percentile(ang, 95) < 6.0, np.percentile(ang, [50, 95])
 
 
+def test_a_lobe_over_another_is_smoothed_alike_along_rows_and_columns():
+    """One drop partly in front of another, less than ``liquid_range`` apart (smoothed as one
+    surface): the x pass after the y pass rounded each row across the front lobe's side edge by
+    its own amount, so neighbouring rows' normals differed more than neighbouring columns' (99th
+    percentile 15.4 degrees against 12.4) and the shading showed short horizontal streaks there
+    (``two_drops`` as the drops part). The diagonal pass evens the rows out (9.1 and 9.0)."""
+    from scipy import ndimage
+    rng = np.random.default_rng(2)
+    g = np.stack(np.meshgrid(*[np.arange(-9, 10)] * 3, indexing="ij"), -1).reshape(-1, 3) * 0.04
+    g = g[np.linalg.norm(g, axis=1) < 0.34]
+    pts = np.concatenate([g, g + [0.3, 0.08, -0.3]]) + rng.uniform(-0.01, 0.01, (2 * len(g), 3))
+    water = Stage().swarm("water", len(pts), space=None)
+    water.add_points(pts, size=0.02, spacing=0.04)
+    r = Renderer(480, 360)
+    s = RenderSettings(width=480, height=360, shader="constant", style="liquid", liquid_resolution=1)
+    draw(r, [(water, {})], s, Camera(position=(0.0, 0.0, 2.2), target=(0.0, 0.0, 0.0)))
+    n = r.liquid.normals()
+    m = ndimage.binary_erosion(np.linalg.norm(n, axis=2) > 0.5, iterations=3)
+
+    def apart(a, b, both):
+        return np.percentile(np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))[both], 99)
+
+    rows = apart(n[1:], n[:-1], m[1:] & m[:-1])
+    cols = apart(n[:, 1:], n[:, :-1], m[:, 1:] & m[:, :-1])
+    assert rows < 1.1 * cols and rows < 12.0, (rows, cols)
+
+
 def narrow_range(z, radius=1.0, smoothing=4.0, layers=5.0):
-    """:func:`isoflow.render.liquid.liquid_filter`, y then x as the liquid runs it, over a whole depth image (orthographic,
-    one pixel a unit: a radius of ``smoothing * radius`` pixels)."""
+    """:func:`isoflow.render.liquid.smooth_depths` (the narrow-range filter's passes and the
+    binomials, as the liquid runs them) over a whole depth image (orthographic, one pixel a unit:
+    a radius of ``smoothing * radius`` pixels)."""
     import taichi as ti
     from isoflow.render import liquid as L, raster as RA
     from isoflow.uniforms import Uniforms
-    src, tmp, dst = (ti.ndarray(ti.f32, z.shape) for _ in range(3))
+    src, tmp = (ti.ndarray(ti.f32, z.shape) for _ in range(2))
     src.from_numpy(np.asarray(z, np.float32))
     fu, lu = Uniforms(RA.FRAME_SLOTS), Uniforms(L.L_SLOTS)
     fu.host[RA.F_ORTHO], fu.host[RA.F_K] = 1.0, 1.0
@@ -299,9 +327,8 @@ def narrow_range(z, radius=1.0, smoothing=4.0, layers=5.0):
     lu.host[L.L_RANGE], lu.host[L.L_CLAMP] = layers * radius, L.CLAMP_RADII * radius
     box = ti.ndarray(ti.i32, 4)
     box.from_numpy(np.array([0, 0, z.shape[0] - 1, z.shape[1] - 1], np.int32))
-    L.liquid_filter(src, tmp, fu.sync(), lu.sync(), box, 1)
-    L.liquid_filter(tmp, dst, fu.sync(), lu.sync(), box, 0)
-    return dst.to_numpy()
+    out, _ = L.smooth_depths(src, tmp, fu.sync(), lu.sync(), box, 1)
+    return out.to_numpy()
 
 
 def test_the_narrow_range_filter_follows_a_slope_and_keeps_layers_apart():
@@ -312,16 +339,20 @@ def test_the_narrow_range_filter_follows_a_slope_and_keeps_layers_apart():
     ramp = 10.0 + 0.7 * x + 0.2 * y
     assert np.abs(narrow_range(ramp) - ramp)[20:44, 18:30].max() < 1e-3
     # a layer 10 radii in front of another: the one behind is not pulled forward next to it, the one in
-    # front rounds off at its edges by at most the clamp, and keeps its depth inside
+    # front rounds off at its edges by at most the clamp (at its corners, which the diagonal pass
+    # rounds after the other two, by at most 1.25 times it), and keeps its depth inside
     z = np.full((64, 48), 20.0)
     z[24:40, 16:32] = 10.0
     d = narrow_range(z) - z
     away = np.zeros(z.shape, bool)
     away[8:56, 8:40] = True                      # the image's edge is the liquid's: that rounds off too
     assert np.abs(d[(z == 20.0) & away]).max() < 1e-4
-    front = d[z == 10.0]
-    assert 0.5 * CLAMP_RADII < front.max() <= CLAMP_RADII and front.min() > -1e-4
-    assert np.abs(d[30:34, 22:26]).max() < 1e-4
+    front = d[24:40, 16:32]
+    corners = np.zeros(front.shape, bool)
+    corners[[0, 0, -1, -1], [0, -1, 0, -1]] = True
+    assert 0.5 * CLAMP_RADII < front[~corners].max() <= CLAMP_RADII and front.min() > -1e-4
+    assert front[corners].max() <= 1.25 * CLAMP_RADII
+    assert np.abs(d[30:34, 22:26]).max() < 2e-3
     # empty pixels stay empty
     e = np.zeros((64, 48))
     e[20:44, 10:38] = 5.0

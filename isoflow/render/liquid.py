@@ -23,14 +23,8 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
    counts as ``CLAMP_RADII`` radii behind the centre, so silhouettes round off. A splash in
    front of the surface is therefore not blurred into it, nor the surface into the splash.
    Liquid hidden by an opaque surface is smoothed with, but not shaded. Empty pixels stay
-   empty: the silhouette does not grow. Of a separable filter the first pass rounds each
-   column's end at a top or bottom silhouette by its own amount (a silhouette of splats is
-   scalloped), and only a later pass along x evens the columns out: y first, so a water line,
-   the silhouette a liquid shows most, has no vertical streaks. Two 3x3 binomials after the
-   filter (``liquid_binomial``) even out the fainter streaks the x pass leaves across side
-   silhouettes (a tap's stream showed them as dashes), and what is finer than the filter's
-   steps over pixels where its radius is large (``FILTER_TAPS``), which would otherwise alias
-   into a grid of dots on a rough surface.
+   empty: the silhouette does not grow. The passes (:func:`smooth_depths`, which says why in
+   this order): y, then x, then both diagonals at half the radius, then two 3x3 binomials.
 3. **Shade** (per pixel): the normal from the smoothed depth (of the two one-sided
    differences the one with the smaller depth step, so edges do not bend it); Schlick's
    Fresnel mixes the reflected sky (a gradient ``render.sky_*``, or the equirectangular
@@ -270,21 +264,51 @@ def _nr_sample(z, n, f, thr, far):
     return zs, keep, n, f
 
 
+@ti.func
+def _nr_line(src: ti.template(), box: ti.template(), x, y, dx: ti.template(), dy: ti.template(), taps, st, Q,
+             z0, thr, far):
+    """The samples of the narrow-range filter along one line through (x, y), ``taps`` a side
+    ``st`` pixels apart in steps of (dx, dy), with Gaussian weights ``Q^(j^2)`` (``Q`` the weight of
+    one step): their weighted sum and weight, the centre left out."""
+    g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
+    acc, wsum = 0.0, 0.0
+    na, fa, nb, fb = z0 - thr, z0 + thr, z0 - thr, z0 + thr    # the two sides' ranges
+    for j in range(1, taps + 1):
+        g *= step
+        step *= Q * Q
+        za, zb = 0.0, 0.0
+        xa, ya = x - j * st * dx, y - j * st * dy
+        xb, yb = x + j * st * dx, y + j * st * dy
+        # outside the box: no liquid (all of it is in the box)
+        if box[0] <= xa <= box[2] and box[1] <= ya <= box[3]:
+            za = src[xa, ya]
+        if box[0] <= xb <= box[2] and box[1] <= yb <= box[3]:
+            zb = src[xb, yb]
+        sa, ka, na, fa = _nr_sample(za, na, fa, thr, far)
+        sb, kb, nb, fb = _nr_sample(zb, nb, fb, thr, far)
+        if ka and kb:
+            acc += g * (sa + sb)
+            wsum += 2.0 * g
+    return acc, wsum
+
+
 @cached
 @ti.kernel
 def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()):
-    """One separable pass along ``axis`` (0 = x, 1 = y) of the narrow-range filter (Truong & Yuksel
-    2018, sec. 4): a Gaussian whose samples are taken within a range of the centre's depth, the
-    range grown along each side by the samples within it (their dynamic range), samples in front of
-    it ignored together with their partner on the other side (their bias correction: the kernel
-    stays symmetric, so a sloped surface keeps its depth), samples behind it and empty pixels
-    clamped to ``L_CLAMP`` behind the centre."""
-    fk = lu[L_FILTER] * fu[F_K]        # the filter radius in pixels at depth 1 (perspective)
+    """One pass of the narrow-range filter (Truong & Yuksel 2018, sec. 4): a Gaussian whose samples
+    are taken within a range of the centre's depth, the range grown along each side by the samples
+    within it (their dynamic range), samples in front of it ignored together with their partner on
+    the other side (their bias correction: the kernel stays symmetric, so a sloped surface keeps
+    its depth), samples behind it and empty pixels clamped to ``L_CLAMP`` behind the centre.
+    ``axis`` 0: along x, 1: along y (the separable passes); 2: along both diagonals at once, with
+    half the radius (see :func:`smooth_depths`)."""
+    frac = ti.static(0.5 if axis == 2 else 1.0)
+    fk = lu[L_FILTER] * fu[F_K] * frac   # the filter radius in pixels at depth 1 (perspective)
     persp = fu[F_ORTHO] < 0.5
     inv2 = 0.0
     if fk > 0.0:
         inv2 = 2.0 / (fk * fk)         # 1 / (2 sigma^2) = 2 z0^2 / fk^2 with sigma = rpx / 2
-    maxf = ti.cast(lu[L_MAXF], ti.i32)
+    maxf = ti.cast(lu[L_MAXF] * frac, ti.i32)
     thr = lu[L_RANGE]
     mu = lu[L_CLAMP]
     for x in range(box[0], box[2] + 1):
@@ -307,35 +331,48 @@ def liquid_filter(src: F2, dst: F2, fu: FU, lu: FU, box: I1, axis: ti.template()
                         taps -= 1
                     # sigma = rpx / 2 (>= 0.5, as R >= 1)
                     Q = ti.exp(-1.0 * st * st * zz * inv2)
-                    g, step = 1.0, Q       # g = Q^(j^2) = gauss(j * st), step = Q^(2j+1)
-                    acc, wsum = z0, 1.0
                     far = z0 + mu
-                    na, fa, nb, fb = z0 - thr, z0 + thr, z0 - thr, z0 + thr    # the two sides' ranges
-                    c, c0, c1 = x, box[0], box[2]     # outside the box: no liquid (all of it is in the box)
-                    if ti.static(axis == 1):
-                        c, c0, c1 = y, box[1], box[3]
-                    for j in range(1, taps + 1):
-                        g *= step
-                        step *= Q * Q
-                        za, zb = 0.0, 0.0
-                        ca, cb = c - j * st, c + j * st
-                        if ti.static(axis == 0):
-                            if ca >= c0:
-                                za = src[ca, y]
-                            if cb <= c1:
-                                zb = src[cb, y]
-                        else:
-                            if ca >= c0:
-                                za = src[x, ca]
-                            if cb <= c1:
-                                zb = src[x, cb]
-                        sa, ka, na, fa = _nr_sample(za, na, fa, thr, far)
-                        sb, kb, nb, fb = _nr_sample(zb, nb, fb, thr, far)
-                        if ka and kb:
-                            acc += g * (sa + sb)
-                            wsum += 2.0 * g
+                    acc, wsum = z0, 1.0
+                    if ti.static(axis == 2):
+                        # a diagonal's steps are sqrt(2) times longer: Q^2 a step, 1 / sqrt(2) the taps
+                        td = (taps * 181) // 256
+                        for dx, dy in ti.static(((1, 1), (1, -1))):
+                            a, w = _nr_line(src, box, x, y, dx, dy, td, st, Q * Q, z0, thr, far)
+                            acc += a
+                            wsum += w
+                    else:
+                        a, w = _nr_line(src, box, x, y, 1 - axis, axis, taps, st, Q, z0, thr, far)
+                        acc += a
+                        wsum += w
                     out = acc / wsum
             dst[x, y] = out
+
+
+def smooth_depths(za, zb, fu, lu, box, iterations: int):
+    """The liquid's depth smoothing of ``za`` (``zb`` between passes); returns (the buffer that
+    holds the smoothed depths, the other):
+    ``iterations`` times a pass of the narrow-range filter along y, then one along x; then one
+    along both diagonals at half the radius; then two 3x3 binomials.
+
+    Of a separable filter the first pass rounds each column's end at a top or bottom silhouette by
+    its own amount (a silhouette of splats is scalloped), and only a later pass along x evens the
+    columns out: y first, so a water line, the silhouette a liquid shows most, has no vertical
+    streaks. Where a lobe of liquid lies over another (less than ``render.liquid_range`` apart,
+    so smoothed as one surface) the x pass then rounds each row across the front lobe's side
+    edge by its own amount, which left short horizontal bright streaks there (``two_drops`` as
+    the drops part); the diagonal pass evens the rows out. At the full radius it drew diagonal
+    streaks of its own instead; both diagonals and x and y again at half the radius looked the
+    same as the diagonals alone at more than twice the cost. The binomials (:func:`liquid_binomial`)
+    even out the fainter streaks left across side silhouettes (a tap's stream showed them as
+    dashes) and what is finer than the filter's steps where its radius is large (``FILTER_TAPS``),
+    which would otherwise alias into a grid of dots on a rough surface."""
+    for _ in range(int(iterations)):
+        liquid_filter(za, zb, fu, lu, box, 1)
+        liquid_filter(zb, za, fu, lu, box, 0)
+    liquid_filter(za, zb, fu, lu, box, 2)
+    liquid_binomial(zb, za, lu, box)
+    liquid_binomial(za, zb, lu, box)
+    return zb, za
 
 
 @cached
@@ -885,11 +922,7 @@ class LiquidPass:
         thickness_blur(self.thick3, self.thick2, self.thick, self.box, R, 1, R, False)
         thickness_blur(self.thick2, self.thick3, self.thick, self.box, R, 1, 0, True)
         if self.smoothing:      # False with no filter passes (liquid_iterations 0) or no radius
-            for _ in range(int(iterations)):     # the smoothed depths end in za
-                liquid_filter(self.za, self.zb, fu, lu, self.box, 1)      # y, then x: see the module's notes
-                liquid_filter(self.zb, self.za, fu, lu, self.box, 0)
-            liquid_binomial(self.za, self.zb, lu, self.box)
-            liquid_binomial(self.zb, self.za, lu, self.box)
+            self.za, self.zb = smooth_depths(self.za, self.zb, fu, lu, self.box, iterations)
         liquid_behind(buf, self.bgc, fu, self.box, sc)
         liquid_shade(self.za, self.thick3, self.bgc, self.lcol, self.sky, fu, lu, self.box)
         liquid_commit(self.lcol, buf, fu, self.box, sc)
