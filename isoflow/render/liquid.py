@@ -607,10 +607,13 @@ def liquid_shade(za: F2, thick: F2, bgc: U32, lcol: BUF, sky: F3D, fu: FU, lu: F
                 scale = k
                 if persp:
                     scale = k / z
-                off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -REFRACT_REACH, REFRACT_REACH)
-                bx = ti.math.clamp(ti.cast(ti.round(x + off.x), ti.i32), 0, W - 1)
-                by = ti.math.clamp(ti.cast(ti.round(y + off.y), ti.i32), 0, H - 1)
-                behind = _color_at(bgc, fu, bx, by)
+                behind = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
+                if lu[L_BEHIND] > 0.5:      # else nothing is drawn behind (no copy was made)
+                    off = ti.math.clamp(vec3(n.x, n.y, 0.0) * (lu[L_REFR] * t * scale), -REFRACT_REACH,
+                                        REFRACT_REACH)
+                    bx = ti.math.clamp(ti.cast(ti.round(x + off.x), ti.i32), 0, W - 1)
+                    by = ti.math.clamp(ti.cast(ti.round(y + off.y), ti.i32), 0, H - 1)
+                    behind = _color_at(bgc, fu, bx, by)
                 sig = vec3(lu[L_SIGMA], lu[L_SIGMA + 1], lu[L_SIGMA + 2])
                 T = ti.exp(-sig * t)
                 scat = vec3(lu[L_SCATTER], lu[L_SCATTER + 1], lu[L_SCATTER + 2])
@@ -932,7 +935,8 @@ class LiquidPass:
         thickness_blur(self.thick2, self.thick3, self.thick, self.box, R, 1, 0, True)
         if self.smoothing:      # False with no filter passes (liquid_iterations 0) or no radius
             self.za, self.zb = smooth_depths(self.za, self.zb, fu, lu, self.box, iterations)
-        liquid_behind(buf, self.bgc, fu, self.box, sc)
+        if self.opaque:         # else the frame is empty where the liquid is: the shade uses the background
+            liquid_behind(buf, self.bgc, fu, self.box, sc)
         liquid_shade(self.za, self.thick3, self.bgc, self.lcol, self.sky, fu, lu, self.box)
         liquid_commit(self.lcol, buf, fu, self.box, sc)
         spray = self._spray
