@@ -372,8 +372,8 @@ def packed(z, rgb):
 
 @pytest.mark.parametrize("sc", [2, 3, 4])
 def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
-    """:func:`isoflow.render.liquid.liquid_commit` against the rule its docstring states, worked out
-    here in numpy: each image pixel blends the 2x2 liquid pixels around its centre bilinearly; of a
+    """:func:`isoflow.render.liquid.liquid_commit` without silhouette smoothing (``render.liquid_edge``
+    0) against the rule its docstring states, worked out here in numpy: each image pixel blends the 2x2 liquid pixels around its centre bilinearly; of a
     share c of that weight on liquid, more than 1/4 draws, and below 3/4 the liquid covers 2c - 1/2
     of the pixel over what is behind (the background, or what is drawn there)."""
     import taichi as ti
@@ -399,7 +399,7 @@ def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
     box.from_numpy(np.array([lx.min(), ly.min(), lx.max(), ly.max()], np.int32))   # as the splats leave it
     fu = Uniforms(RA.FRAME_SLOTS)
     fu.host[RA.F_BG:RA.F_BG + 3] = bgc / 255.0
-    L.liquid_commit(lcol, buf, fu.sync(), box, sc)
+    L.liquid_commit(lcol, buf, ti.ndarray(ti.f32, (w, h)), fu.sync(), box, sc, 0)      # no silhouette smoothing
     out = buf.to_numpy()
     for X in range(FW):
         for Y in range(FH):
@@ -434,6 +434,35 @@ def _axis_taps(X, sc, n):
     x0 = u2 // (2 * sc)
     ax = u2 - 2 * sc * x0
     return [(x, wt) for x, wt in ((x0, 2 * sc - ax), (x0 + 1, ax)) if wt > 0 and 0 <= x < n]
+
+
+def test_the_liquid_silhouette_is_smoothed_and_keeps_droplets():
+    """``render.liquid_edge``: a stream's sides, a chain of splat arcs, are smoothed (the rows' edge
+    positions change half as much from row to row: their second difference's spread 0.30 pixels
+    against 0.54) without moving (the mean edge within half a pixel) or thinning; a droplet about
+    the smoothing's size keeps most of its pixels (75 of 91; at the plain half level it kept 17)."""
+    rng = np.random.default_rng(4)
+    st = Stage()
+    g = np.stack(np.meshgrid(np.arange(3), np.arange(60), np.arange(3), indexing="ij"), -1).reshape(-1, 3).astype(float)
+    g += rng.uniform(-0.25, 0.25, g.shape)
+    stream = st.swarm("stream", len(g), space=None)
+    stream.add_points((g - [1, 30, 1]) * 0.03, size=0.015, spacing=0.03)
+    drop = st.swarm("drop", 1, space=None)
+    drop.add_points(np.array([[0.25, 0.15, 0.0]]), size=0.012, spacing=0.024)
+    cam = Camera(position=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
+    out = {}
+    for edge in (0, 2):
+        r = Renderer(320, 240)
+        s = RenderSettings(width=320, height=240, shader="constant", background=(1.0, 0.0, 1.0), style="liquid",
+                           liquid_resolution=2, liquid_edge=edge)
+        img = draw(r, [(stream, {}), (drop, {})], s, cam)
+        drawn = ~((img[..., 0] == 255) & (img[..., 1] == 0) & (img[..., 2] == 255))
+        left = np.array([np.argmax(drawn[y, :160]) for y in range(40, 200)], float)
+        out[edge] = np.std(np.diff(left, 2)), left.mean(), drawn[100].sum(), drawn[:, 215:].sum()
+    (rough0, mean0, width0, drop0), (rough, mean, width, dropn) = out[0], out[2]
+    assert rough < 0.7 * rough0, (rough, rough0)
+    assert abs(mean - mean0) < 0.5 and width >= width0
+    assert drop0 > 50 and dropn > 0.7 * drop0, (dropn, drop0)
 
 
 @pytest.mark.parametrize("sc", [2, 3])

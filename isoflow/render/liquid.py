@@ -700,6 +700,12 @@ def _div_lanes(lanes, d: ti.template()):
     return rgb
 
 
+#: the silhouette follows the smoothed mask at half where it rises to this within two liquid pixels
+#: (inside a straight edge it is 0.84 there), at a proportionally lower level near a smaller feature's
+#: peak, so a droplet about the smoothing's size keeps about its size instead of shrinking to a dot
+EDGE_PEAK = 0.8
+
+
 @ti.func
 def _mix24(a, b, t):
     """24-bit colour ``a`` blended towards ``b`` by ``t`` (0-1), rounded."""
@@ -713,90 +719,163 @@ def _mix24(a, b, t):
 
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, fu: FU, box: I1, sc: ti.template()):
+def liquid_commit(lcol: BUF, buf: BUF, cov: F2, fu: FU, box: I1, sc: ti.template(), r: ti.template()):
     """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
-    resolution where that is lower. Each image pixel has one thread, so plain stores do.
+    resolution where that is lower, its silhouette smoothed and antialiased. Each image pixel has
+    one thread, so plain stores do.
 
-    The silhouette is antialiased: of an image pixel whose bilinear weight falls on liquid pixels
-    by a share ``c``, the liquid covers ``2 c - 1/2`` (clamped to 0-1) and is blended by that over
-    what is behind it (the background where nothing is), so the edge stays where the weight is
-    half and is a ramp of half a liquid pixel instead of steps of whole ones.
+    One thread per liquid pixel reads and unpacks its 3x3 neighbourhood once for the sc x sc image
+    pixels it covers; each blends the 2x2 liquid pixels around its centre with weights known when
+    the kernel is compiled (:func:`_taps`), in integers: the weights in units of 1 / (2 sc) a side,
+    the three 8-bit channels spread into 20-bit lanes of one u64 so that one multiply-add blends
+    all three.
 
-    Upsampled, one thread per liquid pixel reads and unpacks its 3x3 neighbourhood once for the
-    sc x sc image pixels it covers; each blends the 2x2 liquid pixels around its centre with
-    weights known when the kernel is compiled (:func:`_taps`), in integers: the weights in units of
-    1 / (2 sc) a side, the three 8-bit channels spread into 20-bit lanes of one u64 so that one
-    multiply-add blends all three."""
+    The silhouette (``r`` > 0): the splats' edge is a chain of disc arcs (scalloped: a stream's
+    sides read as a stack of beads). The liquid covers an image pixel where the mask smoothed by
+    :func:`smooth_mask` (``cov``), interpolated bilinearly, is above half, with a ramp one image
+    pixel wide: the edge follows the smoothed mask's half line, the arcs' tips cut and the notches
+    between them filled (with the colour of the liquid pixels around). Where no pixel within two
+    liquid pixels reaches half (a droplet smaller than the smoothing; a corner's tip is nearer
+    than that to the rounded corner) the splats' own edge is kept, so droplets do not vanish. Without smoothing (``r`` = 0) the liquid covers ``2 c - 1/2`` of a pixel whose
+    bilinear weight falls on liquid by a share ``c``. A covered share below 1 is blended over
+    what is behind (the background where nothing is)."""
     FW, FH = buf.shape[0], buf.shape[1]
     bg, bgq, bgw = bg_levels(fu)
-    if ti.static(sc == 1):
-        for X in range(box[0], box[2] + 1):
-            for Y in range(box[1], box[3] + 1):
-                v = lcol[X, Y]
-                if v < buf[X, Y]:
-                    buf[X, Y] = v
-    else:
-        taps = ti.static(_taps(sc))
-        D = ti.static(4 * sc * sc)      # the weights' sum
-        # every pixel of the box and one more around it: a pixel beside the liquid gets up to 7/16
-        # of its weight from it
-        for x in range(ti.max(box[0] - 1, 0), ti.min(box[2] + 2, lcol.shape[0])):
-            for y in range(ti.max(box[1] - 1, 0), ti.min(box[3] + 2, lcol.shape[1])):
-                lanes = ti.Vector.zero(ti.u64, 9)
-                zs = ti.Vector.zero(ti.f32, 9)
-                ok = ti.Vector.zero(ti.u32, 9)
-                for a, b in ti.static(ti.ndrange(3, 3)):
-                    xx, yy = x + a - 1, y + b - 1
-                    if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
-                        v = lcol[xx, yy]
-                        if v != ti.u64(0xFFFFFFFFFFFFFFFF):
-                            lanes[a * 3 + b] = _spread(v)
-                            zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
-                            ok[a * 3 + b] = ti.u32(1)
-                if ok.sum() == ti.u32(9) and sc * x + sc - 1 < FW and sc * y + sc - 1 < FH:
-                    # inside the liquid (most pixels): every weight counts, the sum is D
-                    for i, j in ti.static(ti.ndrange(sc, sc)):
+    taps = ti.static(_taps(sc))
+    D = ti.static(4 * sc * sc)              # the bilinear weights' sum
+    full = ti.static(float((2 * r + 1) ** 4))   # the smoothed mask where all is liquid
+    ramp = ti.static(float(sc * (2 * r + 1)))   # its slope across a straight edge, per image pixel: 1 / (sc (2r + 1))
+    # every pixel of the box and one more around it: a pixel beside the liquid gets up to 7/16
+    # of its weight from it
+    for x in range(ti.max(box[0] - 1, 0), ti.min(box[2] + 2, lcol.shape[0])):
+        for y in range(ti.max(box[1] - 1, 0), ti.min(box[3] + 2, lcol.shape[1])):
+            lanes = ti.Vector.zero(ti.u64, 9)
+            zs = ti.Vector.zero(ti.f32, 9)
+            ok = ti.Vector.zero(ti.u32, 9)
+            cv = ti.Vector.zero(ti.f32, 9)
+            for a, b in ti.static(ti.ndrange(3, 3)):
+                xx, yy = x + a - 1, y + b - 1
+                if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                    v = lcol[xx, yy]
+                    if ti.static(r > 0):
+                        cv[a * 3 + b] = cov[xx, yy]
+                    if v != ti.u64(0xFFFFFFFFFFFFFFFF):
+                        lanes[a * 3 + b] = _spread(v)
+                        zs[a * 3 + b] = ti.bit_cast(ti.cast(v >> ti.u64(32), ti.u32), ti.f32)
+                        ok[a * 3 + b] = ti.u32(1)
+            inner = ok.sum() == ti.u32(9) and sc * x + sc - 1 < FW and sc * y + sc - 1 < FH
+            if ti.static(r > 0):
+                inner = inner and cv.min() >= full * (0.5 + 0.5 / ramp)     # every pixel fully covered
+            if inner:
+                # inside the liquid (most pixels): every weight counts, the sum is D
+                for i, j in ti.static(ti.ndrange(sc, sc)):
+                    csum = ti.u64(0)
+                    zq = 0.0
+                    for (ca, wa) in ti.static(taps[i]):
+                        for (cb, wb) in ti.static(taps[j]):
+                            csum += ti.u64(wa * wb) * lanes[ca * 3 + cb]
+                            zq += ti.static(wa * wb / D) * zs[ca * 3 + cb]
+                    v = (ti.cast(ti.bit_cast(zq, ti.u32), ti.u64) << ti.u64(32)) | \
+                        ti.cast(_div_lanes(csum, D), ti.u64)
+                    if v < buf[sc * x + i, sc * y + j]:
+                        buf[sc * x + i, sc * y + j] = v
+            else:
+                peak = 0.0         # the smoothed mask's largest value within two liquid pixels
+                if ti.static(r > 0):
+                    peak = cv.max()
+                    for a, b in ti.static(ti.ndrange(5, 5)):
+                        if ti.static(abs(a - 2) == 2 or abs(b - 2) == 2):   # the ring beyond the 3x3
+                            xx, yy = x + a - 2, y + b - 2
+                            if box[0] <= xx <= box[2] and box[1] <= yy <= box[3]:
+                                peak = ti.max(peak, cov[xx, yy])
+                    peak /= full
+                # the level the edge follows: half, lower near a small feature's own peak
+                level = 0.5 * ti.min(1.0, peak / EDGE_PEAK)
+                for i, j in ti.static(ti.ndrange(sc, sc)):
+                    X, Y = sc * x + i, sc * y + j
+                    if X < FW and Y < FH:
+                        wsum = ti.u32(0)
                         csum = ti.u64(0)
-                        zq = 0.0
+                        zsum = 0.0
+                        m = 0.0
                         for (ca, wa) in ti.static(taps[i]):
                             for (cb, wb) in ti.static(taps[j]):
-                                csum += ti.u64(wa * wb) * lanes[ca * 3 + cb]
-                                zq += ti.static(wa * wb / D) * zs[ca * 3 + cb]
-                        v = (ti.cast(ti.bit_cast(zq, ti.u32), ti.u64) << ti.u64(32)) | \
-                            ti.cast(_div_lanes(csum, D), ti.u64)
-                        if v < buf[sc * x + i, sc * y + j]:
-                            buf[sc * x + i, sc * y + j] = v
+                                w = ok[ca * 3 + cb] * ti.u32(wa * wb)
+                                csum += ti.cast(w, ti.u64) * lanes[ca * 3 + cb]
+                                zsum += ti.cast(w, ti.f32) * zs[ca * 3 + cb]
+                                wsum += w
+                                if ti.static(r > 0):
+                                    m += ti.static(wa * wb / D) * cv[ca * 3 + cb]
+                        a = ti.math.clamp(2.0 * ti.cast(wsum, ti.f32) / D - 0.5, 0.0, 1.0)
+                        if ti.static(r > 0):
+                            if peak >= 0.5:      # else a droplet smaller than the smoothing: its splats' edge
+                                a = ti.math.clamp((m / full - level) * ramp + 0.5, 0.0, 1.0)
+                            if wsum == ti.u32(0) and a > 0.0:       # a notch filled: the colour around
+                                for k9 in ti.static(range(9)):
+                                    csum += ti.cast(ok[k9], ti.u64) * lanes[k9]
+                                    zsum += ti.cast(ok[k9], ti.f32) * zs[k9]
+                                    wsum += ok[k9]
+                        if a > 0.0 and wsum > ti.u32(0):
+                            rgb = ti.u32(0)
+                            if wsum == ti.u32(D):
+                                rgb = _div_lanes(csum, D)
+                            else:
+                                rgb = _divide(csum, wsum)
+                            bits = ti.bit_cast(ti.max(zsum / ti.cast(wsum, ti.f32), 0.0), ti.u32)
+                            old = buf[X, Y]
+                            v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
+                            if v < old:
+                                if a < 1.0:
+                                    # the silhouette: blended over what is behind
+                                    back = bgw
+                                    if old != ti.u64(0xFFFFFFFFFFFFFFFF):
+                                        back = ti.cast(old & ti.u64(0xFFFFFF), ti.u32)
+                                    v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(_mix24(back, rgb, a), ti.u64)
+                                buf[X, Y] = v
+
+
+@cached
+@ti.kernel
+def liquid_mask(src: F2, dst: F2, box: I1, axis: ti.template(), r: ti.template(), first: ti.template()):
+    """One box pass of ``2 r + 1`` liquid pixels along ``axis`` over the box (outside it: no liquid),
+    as running sums (one add and one subtract a pixel): of where there is liquid (``first``:
+    depth not 0) or of the pass before. The sums stay unnormalised, integers in f32: exact."""
+    lo0, hi0, lo1, hi1 = box[0], box[2], box[1], box[3]      # lines along y: one per column
+    if ti.static(axis == 0):
+        lo0, hi0, lo1, hi1 = box[1], box[3], box[0], box[2]
+    for u in range(lo0, hi0 + 1):
+        acc = 0.0
+        for t in range(lo1 - r, hi1 + 1):
+            ta = t + r      # enters the window
+            if ta <= hi1:
+                acc += _mask_at(src, axis, u, ta, first)
+            if t >= lo1:
+                if ti.static(axis == 0):
+                    dst[t, u] = acc
                 else:
-                    for i, j in ti.static(ti.ndrange(sc, sc)):
-                        X, Y = sc * x + i, sc * y + j
-                        if X < FW and Y < FH:
-                            wsum = ti.u32(0)
-                            csum = ti.u64(0)
-                            zsum = 0.0
-                            for (ca, wa) in ti.static(taps[i]):
-                                for (cb, wb) in ti.static(taps[j]):
-                                    w = ok[ca * 3 + cb] * ti.u32(wa * wb)
-                                    csum += ti.cast(w, ti.u64) * lanes[ca * 3 + cb]
-                                    zsum += ti.cast(w, ti.f32) * zs[ca * 3 + cb]
-                                    wsum += w
-                            if 4 * wsum > ti.u32(D):
-                                rgb = ti.u32(0)
-                                if wsum == ti.u32(D):
-                                    rgb = _div_lanes(csum, D)
-                                else:
-                                    rgb = _divide(csum, wsum)
-                                bits = ti.bit_cast(ti.max(zsum / ti.cast(wsum, ti.f32), 0.0), ti.u32)
-                                old = buf[X, Y]
-                                v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
-                                if v < old:
-                                    if 4 * wsum < ti.u32(3 * D):
-                                        # the silhouette: blended over what is behind
-                                        back = bgw
-                                        if old != ti.u64(0xFFFFFFFFFFFFFFFF):
-                                            back = ti.cast(old & ti.u64(0xFFFFFF), ti.u32)
-                                        a = 2.0 * ti.cast(wsum, ti.f32) / D - 0.5
-                                        v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(_mix24(back, rgb, a), ti.u64)
-                                    buf[X, Y] = v
+                    dst[u, t] = acc
+                tb = t - r  # leaves it
+                if tb >= lo1:
+                    acc -= _mask_at(src, axis, u, tb, first)
+
+
+@ti.func
+def _mask_at(src: ti.template(), axis: ti.template(), u, t, first: ti.template()):
+    v = src[t, u] if ti.static(axis == 0) else src[u, t]
+    if ti.static(first):
+        v = 1.0 if v != 0.0 else 0.0
+    return v
+
+
+def smooth_mask(za, tmp, out, box, r: int) -> None:
+    """Where the liquid is, smoothed for its silhouette (into ``out``, ``tmp`` between passes): two
+    box passes of ``2 r + 1`` pixels along y, then two along x (about a Gaussian of sigma
+    ``sqrt((2r + 1)^2 - 1) / sqrt(6)`` liquid pixels, 2 for r = 2), as sums: ``(2 r + 1)^4`` is all
+    liquid. :func:`liquid_commit` draws the liquid where the smoothed mask is above half."""
+    liquid_mask(za, tmp, box, 1, r, True)
+    liquid_mask(tmp, out, box, 1, r, False)
+    liquid_mask(out, tmp, box, 0, r, False)
+    liquid_mask(tmp, out, box, 0, r, False)
 
 
 @cached
@@ -853,6 +932,8 @@ class LiquidPass:
         self.zbuf = ti.ndarray(ti.u32, (W, H))
         self.za = ti.ndarray(ti.f32, (W, H))      # the splats' depths, then the smoothed ones
         self.zb = ti.ndarray(ti.f32, (W, H))      # between the smoothing passes
+        self.cov = ti.ndarray(ti.f32, (W, H))     # the smoothed mask (smooth_mask)
+        self.edge = 0           # its box radius, render.liquid_edge
         self.smoothing = True
         self.thick = ti.ndarray(ti.u32, ((W + 1) // 2, (H + 1) // 2))    # the splats' sums (fixed point)
         self.thick2 = ti.ndarray(ti.f32, ((W + 1) // 2, (H + 1) // 2))   # blurred along x
@@ -892,6 +973,7 @@ class LiquidPass:
         h[L_FILTER] = settings.liquid_smoothing * radius if settings.liquid_iterations > 0 else 0.0
         self.smoothing = bool(h[L_FILTER] > 0.0)    # else the depths are left as splatted (no binomials either)
         h[L_RANGE] = settings.liquid_range * radius
+        self.edge = int(settings.liquid_edge)
         h[L_CLAMP] = CLAMP_RADII * radius
         h[L_MAXF] = settings.liquid_max_filter
         tint = np.clip(np.asarray(settings.liquid_color, np.float64), 1e-4, 1.0)
@@ -938,7 +1020,10 @@ class LiquidPass:
         if self.opaque:         # else the frame is empty where the liquid is: the shade uses the background
             liquid_behind(buf, self.bgc, fu, self.box, sc)
         liquid_shade(self.za, self.thick3, self.bgc, self.lcol, self.sky, fu, lu, self.box)
-        liquid_commit(self.lcol, buf, fu, self.box, sc)
+        r = self.edge
+        if r > 0:
+            smooth_mask(self.za, self.zb, self.cov, self.box, r)    # zb is free after the smoothing
+        liquid_commit(self.lcol, buf, self.cov, fu, self.box, sc, r)
         spray = self._spray
         if spray:
             liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, tiles, self.box, 1, 1,

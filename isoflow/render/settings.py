@@ -96,6 +96,9 @@ class RenderSettings(Parametrized):
                                   "2x faster; upsampled bilinearly, the silhouette antialiased; 0 = auto: 1 below "
                                   "960 pixels wide, 2 below 1280, 3 below 1920, else 4)")
     liquid_iterations = Param(1, min=0, max=8, doc="liquid: passes (y then x) of the depth filter")
+    liquid_edge = Param(2, min=0, max=6,
+                        doc="liquid: silhouette smoothing, the radius in liquid pixels of two box passes a side "
+                            "(0 = the splats' own scalloped edge)")
     liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
                         doc="liquid: agents faster than this (units/s) whose density is low are spray")
