@@ -34,8 +34,10 @@ Passes per liquid draw, each a data-parallel Taichi kernel over agents or pixels
    Beer-Lambert absorption ``exp(-sigma t)``, with ``sigma = -ln(liquid_color) / (liquid_depth r)``
    for the agent radius ``r`` (so a look carries over between scenes of different scale),
    plus light scattered back by thick liquid and a Blinn-Phong highlight of the render's light.
-   The result goes into the frame's packed depth+colour buffer, so meshes, sprites and
-   trails after it see the liquid like any opaque surface.
+   The result goes into the frame's packed depth+colour buffer (:func:`liquid_commit`:
+   upsampled bilinearly to the image's resolution, the silhouette following the splat mask
+   smoothed by :func:`smooth_mask`, ``render.liquid_edge``, and antialiased), so meshes,
+   sprites and trails after it see the liquid like any opaque surface.
 4. **Spray** (per agent, after the surface): agents whose density is below
    ``render.spray_density`` of the rest density and whose speed is above ``render.spray_speed``
    are soft white alpha sprites instead of liquid.
