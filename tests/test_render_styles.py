@@ -373,9 +373,10 @@ def packed(z, rgb):
 @pytest.mark.parametrize("sc", [2, 3, 4])
 def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
     """:func:`isoflow.render.liquid.liquid_commit` without silhouette smoothing (``render.liquid_edge``
-    0) against the rule its docstring states, worked out here in numpy: each image pixel blends the 2x2 liquid pixels around its centre bilinearly; of a
-    share c of that weight on liquid, more than 1/4 draws, and below 3/4 the liquid covers 2c - 1/2
-    of the pixel over what is behind (the background, or what is drawn there)."""
+    0) against the rule its docstring states, worked out here in numpy: each image pixel blends
+    the 2x2 liquid pixels around its centre bilinearly; of a share c of that weight on liquid,
+    more than 1/4 draws, and below 3/4 the liquid covers 2c - 1/2 of the pixel: blended with what
+    is drawn there, or, over nothing, as an alpha fragment for the resolve."""
     import taichi as ti
     from isoflow.render import liquid as L, raster as RA
     from isoflow.uniforms import Uniforms
@@ -399,8 +400,10 @@ def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
     box.from_numpy(np.array([lx.min(), ly.min(), lx.max(), ly.max()], np.int32))   # as the splats leave it
     fu = Uniforms(RA.FRAME_SLOTS)
     fu.host[RA.F_BG:RA.F_BG + 3] = bgc / 255.0
-    L.liquid_commit(lcol, buf, ti.ndarray(ti.f32, (w, h)), fu.sync(), box, sc, 0)      # no silhouette smoothing
-    out = buf.to_numpy()
+    acc, tiles = ti.ndarray(ti.u64, (FW, FH, 3)), ti.ndarray(ti.u8, 64)
+    L.liquid_commit(lcol, buf, acc, tiles, ti.ndarray(ti.f32, (w, h)), fu.sync(), box, sc, 0)   # no smoothing
+    out, frag = buf.to_numpy(), acc.to_numpy()
+    m32 = np.uint64(0xFFFFFFFF)
     for X in range(FW):
         for Y in range(FH):
             taps = []
@@ -419,9 +422,17 @@ def test_the_liquid_upsample_is_bilinear_with_an_antialiased_silhouette(sc):
             if not zz < back[X, Y] and not np.isnan(back[X, Y]):     # what is drawn there is nearer
                 assert out[X, Y] == old, (X, Y)
                 continue
+            if c < 0.75 and np.isnan(back[X, Y]):       # over nothing: an alpha fragment
+                assert out[X, Y] == old, (X, Y)
+                qa = float(frag[X, Y, 1] >> np.uint64(32))
+                got_rgb = np.array([float(frag[X, Y, 0] & m32), float(frag[X, Y, 0] >> np.uint64(32)),
+                                    float(frag[X, Y, 1] & m32)]) / qa * 255.0
+                assert abs(qa / RA.ALPHA_ONE - (2 * c - 0.5)) < 1e-4, (X, Y, c)
+                assert np.abs(got_rgb - rgb).max() <= 0.5, (X, Y, got_rgb, rgb)
+                continue
+            assert not frag[X, Y].any()
             if c < 0.75:
-                under = bgc if np.isnan(back[X, Y]) else bcol[X, Y]
-                rgb = under + (2 * c - 0.5) * (rgb - under)
+                rgb = bcol[X, Y] + (2 * c - 0.5) * (rgb - bcol[X, Y])
             got = out[X, Y]
             assert abs((got >> np.uint64(32)).astype(np.uint32).view(np.float32) - zz) < 1e-5, (X, Y, c, zz)
             got_rgb = np.array([(int(got) >> (8 * k)) & 255 for k in range(3)])
@@ -463,6 +474,32 @@ def test_the_liquid_silhouette_is_smoothed_and_keeps_droplets():
     assert rough < 0.7 * rough0, (rough, rough0)
     assert abs(mean - mean0) < 0.5 and width >= width0
     assert drop0 > 50 and dropn > 0.7 * drop0, (dropn, drop0)
+
+
+def test_the_liquid_edge_before_a_transparent_pane_is_not_darker_than_either():
+    """The silhouette's partly covered pixels over nothing drawn yet are alpha fragments, blended
+    with a transparent pane drawn later behind them; blended with the background instead, the edge
+    of the tap's stream before its glass was a line darker than the water and the glass."""
+    st = Stage()
+    g = np.stack(np.meshgrid(np.arange(-6, 7), np.arange(-6, 7), indexing="ij"), -1).reshape(-1, 2) * 0.04
+    g = g[np.linalg.norm(g, axis=1) < 0.25]
+    water = st.swarm("water", len(g), space=None)
+    water.add_points(np.c_[g, np.zeros(len(g))], size=0.02, spacing=0.04)
+    v = np.array([[-2, -2, -0.5], [2, -2, -0.5], [2, 2, -0.5], [-2, 2, -0.5]], np.float32)
+    dl = DrawList()
+    dl.mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), color=(0.9, 0.9, 0.9), mode="transparent")
+    dl.particles(water)
+    r = Renderer(2 * W, 2 * H)
+    r.render(dl, Camera(position=(0.0, 0.0, 2.0), target=(0.0, 0.0, 0.0)),
+             RenderSettings(width=2 * W, height=2 * H, shader="constant", style="liquid", liquid_resolution=2,
+                            background=(0.05, 0.05, 0.08)))
+    img = r.to_numpy().astype(int)
+    row = img[H].sum(axis=1)          # through the drop's middle: pane, water, pane
+    assert row[0] > row[W] + 50       # the pane brighter than the water
+    # no pixel darker than both its neighbours (blended with the background, the edge dipped 5 levels
+    # below them here, and 46 on the tap's stream; the channels summed)
+    dip = np.minimum(row[:-2], row[2:]) - row[1:-1]
+    assert dip.max() <= 2, (dip.max(), int(np.argmax(dip)) + 1)
 
 
 @pytest.mark.parametrize("sc", [2, 3])

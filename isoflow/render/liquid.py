@@ -721,7 +721,8 @@ def _mix24(a, b, t):
 
 @cached
 @ti.kernel
-def liquid_commit(lcol: BUF, buf: BUF, cov: F2, fu: FU, box: I1, sc: ti.template(), r: ti.template()):
+def liquid_commit(lcol: BUF, buf: BUF, acc: ALPB, tiles: TILES, cov: F2, fu: FU, box: I1, sc: ti.template(),
+                  r: ti.template()):
     """The shaded liquid into the frame buffer (nearest wins), bilinearly upsampled from the liquid's
     resolution where that is lower, its silhouette smoothed and antialiased. Each image pixel has
     one thread, so plain stores do.
@@ -738,11 +739,14 @@ def liquid_commit(lcol: BUF, buf: BUF, cov: F2, fu: FU, box: I1, sc: ti.template
     pixel wide: the edge follows the smoothed mask's half line, the arcs' tips cut and the notches
     between them filled (with the colour of the liquid pixels around). Where no pixel within two
     liquid pixels reaches half (a droplet smaller than the smoothing; a corner's tip is nearer
-    than that to the rounded corner) the splats' own edge is kept, so droplets do not vanish. Without smoothing (``r`` = 0) the liquid covers ``2 c - 1/2`` of a pixel whose
-    bilinear weight falls on liquid by a share ``c``. A covered share below 1 is blended over
-    what is behind (the background where nothing is)."""
+    than that to the rounded corner) the splats' own edge is kept, so droplets do not vanish.
+    Without smoothing (``r`` = 0) the liquid covers ``2 c - 1/2`` of a pixel whose bilinear
+    weight falls on liquid by a share ``c``. A covered share below 1 is blended over what is
+    drawn behind; where nothing is, it is an alpha fragment (``acc``, its tile marked in
+    ``tiles``) that the resolve blends with what is drawn later (transparent meshes: blended with
+    the background here instead, the edge of the tap's stream before its glass was darker than
+    both)."""
     FW, FH = buf.shape[0], buf.shape[1]
-    bg, bgq, bgw = bg_levels(fu)
     taps = ti.static(_taps(sc))
     D = ti.static(4 * sc * sc)              # the bilinear weights' sum
     full = ti.static(float((2 * r + 1) ** 4))   # the smoothed mask where all is liquid
@@ -827,13 +831,19 @@ def liquid_commit(lcol: BUF, buf: BUF, cov: F2, fu: FU, box: I1, sc: ti.template
                             old = buf[X, Y]
                             v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(rgb, ti.u64)
                             if v < old:
-                                if a < 1.0:
-                                    # the silhouette: blended over what is behind
-                                    back = bgw
-                                    if old != ti.u64(0xFFFFFFFFFFFFFFFF):
-                                        back = ti.cast(old & ti.u64(0xFFFFFF), ti.u32)
-                                    v = (ti.cast(bits, ti.u64) << ti.u64(32)) | ti.cast(_mix24(back, rgb, a), ti.u64)
-                                buf[X, Y] = v
+                                if a >= 1.0:
+                                    buf[X, Y] = v
+                                elif old != ti.u64(0xFFFFFFFFFFFFFFFF):
+                                    # the silhouette over what is drawn behind: blended with it
+                                    back = ti.cast(old & ti.u64(0xFFFFFF), ti.u32)
+                                    buf[X, Y] = (ti.cast(bits, ti.u64) << ti.u64(32)) | \
+                                        ti.cast(_mix24(back, rgb, a), ti.u64)
+                                else:
+                                    # over nothing yet: an alpha fragment, for the resolve
+                                    c = vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
+                                             ti.cast((rgb >> 16) & 255, ti.f32)) / 255.0
+                                    _sprite(buf, acc, buf, tiles, fu, MODE_ALPHA, False, X, Y,
+                                            ti.bit_cast(bits, ti.f32), c, a, vec3(0.0, 0.0, 1.0))
 
 
 @cached
@@ -1005,7 +1015,8 @@ class LiquidPass:
     def draw(self, sw, rev: int, full_fu, lu, buf, acc, tiles, iterations: int, serial, serial_px) -> bool:
         """All passes for swarm ``sw`` (its agents walked backwards where ``rev``); leaves the liquid
         in ``buf`` and its spray in ``acc`` (the tiles it reaches marked in ``tiles``).
-        Returns whether spray may have been drawn (the resolve then reads ``acc``)."""
+        Returns whether spray or alpha fragments of the silhouette may have been drawn (the
+        resolve then reads ``acc``)."""
         fu = self.fu.sync()
         sc = self.scale
         self.box.from_numpy(self._box0)
@@ -1025,12 +1036,12 @@ class LiquidPass:
         r = self.edge
         if r > 0:
             smooth_mask(self.za, self.zb, self.cov, self.box, r)    # zb is free after the smoothing
-        liquid_commit(self.lcol, buf, self.cov, fu, self.box, sc, r)
-        spray = self._spray
-        if spray:
+        liquid_commit(self.lcol, buf, acc, tiles, self.cov, fu, self.box, sc, r)
+        if self._spray:
             liquid_splat(sw.f3, sw.f1, sw.n, rev, full_fu, lu, buf, self.zbuf, self.thick, acc, tiles, self.box, 1, 1,
                          serial)
-        return spray
+        # the silhouette's partly covered pixels over nothing are alpha fragments too
+        return self._spray or sc > 1 or r > 0
 
     def _box_mask(self) -> np.ndarray:
         b = self.box.to_numpy()
