@@ -537,13 +537,18 @@ def liquid_behind(buf: BUF, bgc: U32, fu: FU, box: I1, sc: ti.template()):
 
 
 @ti.func
+def _rgb(v):
+    """A 24-bit colour (red lowest) as floats 0-1."""
+    return vec3(ti.cast(v & 255, ti.f32), ti.cast((v >> 8) & 255, ti.f32), ti.cast((v >> 16) & 255, ti.f32)) / 255.0
+
+
+@ti.func
 def _color_at(bgc: ti.template(), fu: ti.template(), x, y):
     """The colour behind liquid pixel (x, y) (the copy of :func:`liquid_behind`), or the background."""
     v = bgc[x, y]
     c = vec3(fu[F_BG], fu[F_BG + 1], fu[F_BG + 2])
     if v != ti.u32(EMPTY32):
-        c = vec3(ti.cast(v & 255, ti.f32), ti.cast((v >> 8) & 255, ti.f32),
-                 ti.cast((v >> 16) & 255, ti.f32)) / 255.0
+        c = _rgb(v)
     return c
 
 
@@ -840,10 +845,8 @@ def liquid_commit(lcol: BUF, buf: BUF, acc: ALPB, tiles: TILES, cov: F2, fu: FU,
                                         ti.cast(_mix24(back, rgb, a), ti.u64)
                                 else:
                                     # over nothing yet: an alpha fragment, for the resolve
-                                    c = vec3(ti.cast(rgb & 255, ti.f32), ti.cast((rgb >> 8) & 255, ti.f32),
-                                             ti.cast((rgb >> 16) & 255, ti.f32)) / 255.0
                                     _sprite(buf, acc, buf, tiles, fu, MODE_ALPHA, False, X, Y,
-                                            ti.bit_cast(bits, ti.f32), c, a, vec3(0.0, 0.0, 1.0))
+                                            ti.bit_cast(bits, ti.f32), _rgb(rgb), a, vec3(0.0, 0.0, 1.0))
 
 
 @cached

@@ -99,7 +99,7 @@ class RenderSettings(Parametrized):
     liquid_edge = Param(2, min=0, max=6,
                         doc="liquid: silhouette smoothing, the radius in liquid pixels of two box passes a side "
                             "(0 = the splats' own scalloped edge)")
-    liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in pixels")
+    liquid_max_filter = Param(24, min=1, max=128, doc="liquid: largest filter radius in liquid pixels")
     spray_speed = Param(2.5, min=0.0, max=1e6,
                         doc="liquid: agents faster than this (units/s) whose density is low are spray")
     spray_density = Param(0.2, min=0.0, max=10.0,
